@@ -1,0 +1,586 @@
+//! Voxelisation: a labelled point cloud (map frame) into occupancy-grid updates.
+//!
+//! Each point lands in cell `floor((p - origin) / cell_size)` (computed in f64 exactly as that
+//! formula reads, so points on a cell edge go to the cell above the edge). A cell that receives a
+//! not-drivable point (label 1) in this call saw an obstacle; a cell that receives only drivable
+//! points (label 0) saw free ground; the grid's [`UpdateRule`](crate::UpdateRule) fuses that
+//! verdict with the cell's past. Every point also updates the cell's height evidence (lowest and
+//! highest z, count). Points with a non-finite coordinate, or outside the grid, are dropped and
+//! counted. The call validates everything before writing anything: on error the grid is as before.
+
+use ndarray::{ArrayView1, ArrayView2};
+
+use crate::error::{Error, Result};
+use crate::grid::{OccupancyGrid, UpdateRule, DIRTY_BLOCK};
+
+/// What one call did.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct VoxelizeReport {
+    /// Points that landed in the grid.
+    pub points_used: usize,
+    /// Finite points outside the grid.
+    pub dropped_outside: usize,
+    /// Points with a NaN or infinite coordinate.
+    pub dropped_nonfinite: usize,
+    /// Distinct cells that received at least one point.
+    pub cells_observed: usize,
+    /// Cells whose value changed, as (ix, iy), in row-major order (by iy, then ix).
+    pub changed: Vec<[i64; 2]>,
+}
+
+/// A point coordinate type (f32 or f64).
+pub trait Coord: Copy + Send + Sync {
+    fn to_f64(self) -> f64;
+    fn to_f32(self) -> f32;
+    fn finite(self) -> bool;
+}
+macro_rules! coord {
+    ($($t:ty),*) => {$(
+        impl Coord for $t {
+            #[inline(always)]
+            fn to_f64(self) -> f64 { self as f64 }
+            #[inline(always)]
+            fn to_f32(self) -> f32 { self as f32 }
+            #[inline(always)]
+            fn finite(self) -> bool { self.is_finite() }
+        }
+    )*};
+}
+coord!(f32, f64);
+
+/// A label type: 0 drivable, 1 not drivable; any other value is refused.
+pub trait Label: Copy + Send + Sync {
+    /// `Some(true)` for not drivable, `Some(false)` for drivable, `None` for anything else.
+    fn obstacle(self) -> Option<bool>;
+    /// 1 for not drivable, 0 otherwise (meaningful once `obstacle` accepted the value).
+    fn bit(self) -> u8;
+    fn describe(self) -> String;
+}
+impl Label for bool {
+    #[inline(always)]
+    fn obstacle(self) -> Option<bool> {
+        Some(self)
+    }
+    #[inline(always)]
+    fn bit(self) -> u8 {
+        self as u8
+    }
+    fn describe(self) -> String {
+        self.to_string()
+    }
+}
+macro_rules! int_label {
+    ($($t:ty),*) => {$(
+        impl Label for $t {
+            #[inline(always)]
+            fn obstacle(self) -> Option<bool> {
+                match self { 0 => Some(false), 1 => Some(true), _ => None }
+            }
+            #[inline(always)]
+            fn bit(self) -> u8 { (self != 0) as u8 }
+            fn describe(self) -> String { self.to_string() }
+        }
+    )*};
+}
+int_label!(u8, i8, u16, i16, u32, i32, u64, i64);
+
+/// Voxelises `points` (N x 3, map frame, metres) with `labels` (N) into `grid`.
+pub fn voxelize<T: Coord, L: Label>(
+    grid: &mut OccupancyGrid,
+    points: ArrayView2<'_, T>,
+    labels: ArrayView1<'_, L>,
+) -> Result<VoxelizeReport> {
+    if points.ncols() != 3 {
+        return Err(Error::invalid(
+            "points",
+            "an array of shape (N, 3)",
+            format!("shape ({}, {})", points.nrows(), points.ncols()),
+        ));
+    }
+    if labels.len() != points.nrows() {
+        return Err(Error::invalid(
+            "labels",
+            format!("one label per point ({})", points.nrows()),
+            labels.len(),
+        ));
+    }
+    if let Some((k, bad)) = labels.iter().enumerate().find(|(_, l)| l.obstacle().is_none()) {
+        return Err(Error::invalid(
+            "labels",
+            "0 (drivable) or 1 (not drivable)",
+            format!("{} at index {k}", bad.describe()),
+        ));
+    }
+
+    let mut frame = Frame::begin(grid);
+    let geo = frame.geo;
+    let mut block = Block::new();
+    match (points.as_slice(), labels.as_slice()) {
+        (Some(p), Some(l)) => {
+            for (pc, lc) in p.chunks(3 * BLOCK).zip(l.chunks(BLOCK)) {
+                fill_and_locate(&geo, &mut block, pc, lc);
+                frame.apply(&block, lc.len());
+            }
+        }
+        _ => {
+            let mut k = 0;
+            for (row, &label) in points.rows().into_iter().zip(labels.iter()) {
+                block.load(k, row[0], row[1], row[2], label);
+                k += 1;
+                if k == BLOCK {
+                    geo.locate(&mut block, k);
+                    frame.apply(&block, k);
+                    k = 0;
+                }
+            }
+            geo.locate(&mut block, k);
+            frame.apply(&block, k);
+        }
+    }
+    Ok(frame.finish())
+}
+
+/// Points go through in blocks: first every point's cell is computed (branch-free, so the
+/// compiler vectorises it), then the block's cells are updated. Dropped points are sent to the
+/// grid's sentinel cell instead of branching.
+const BLOCK: usize = 256;
+
+/// Loads a block from contiguous (N, 3) points and finds its cells, with AVX2 where the CPU has it.
+#[inline(always)]
+fn fill_and_locate<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: the CPU was just checked for AVX2 and FMA.
+            unsafe { fill_and_locate_avx2(geo, b, pc, lc) };
+            return;
+        }
+    }
+    fill_and_locate_generic(geo, b, pc, lc);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+fn fill_and_locate_avx2<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
+    fill_and_locate_generic(geo, b, pc, lc);
+}
+
+#[inline(always)]
+fn fill_and_locate_generic<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
+    for (k, (xyz, &label)) in pc.chunks_exact(3).zip(lc).enumerate() {
+        b.load(k, xyz[0], xyz[1], xyz[2], label);
+    }
+    geo.locate(b, lc.len());
+}
+
+/// One block of points: the coordinates as given (f64) and rounded (f32), then their cells.
+struct Block {
+    x64: [f64; BLOCK],
+    y64: [f64; BLOCK],
+    x: [f32; BLOCK],
+    y: [f32; BLOCK],
+    z: [f32; BLOCK],
+    finite: [bool; BLOCK],
+    obstacle: [u8; BLOCK],
+    cell: [u32; BLOCK],
+    near_edge: [bool; BLOCK],
+    nonfinite: usize,
+    used: usize,
+}
+
+impl Block {
+    fn new() -> Box<Self> {
+        Box::new(Block {
+            x64: [0.0; BLOCK],
+            y64: [0.0; BLOCK],
+            x: [0.0; BLOCK],
+            y: [0.0; BLOCK],
+            z: [0.0; BLOCK],
+            finite: [false; BLOCK],
+            obstacle: [0; BLOCK],
+            cell: [0; BLOCK],
+            near_edge: [false; BLOCK],
+            nonfinite: 0,
+            used: 0,
+        })
+    }
+
+    #[inline(always)]
+    fn load<T: Coord, L: Label>(&mut self, k: usize, x: T, y: T, z: T, label: L) {
+        self.x64[k] = x.to_f64();
+        self.y64[k] = y.to_f64();
+        self.x[k] = x.to_f32();
+        self.y[k] = y.to_f32();
+        self.z[k] = z.to_f32();
+        self.finite[k] = x.finite() & y.finite() & z.finite();
+        self.obstacle[k] = label.bit();
+    }
+}
+
+/// The grid's geometry, as the hot loop needs it.
+#[derive(Clone, Copy)]
+struct Geometry {
+    ox: f64,
+    oy: f64,
+    s: f64,
+    ox32: f32,
+    oy32: f32,
+    inv32: f32,
+    w: f32,
+    h: f32,
+    width: u32,
+    sentinel: u32,
+}
+
+/// The cell along one axis by the fast f32 path: (index clamped into the grid, whether the
+/// point is inside, whether it is so close to a cell edge, or the grid's edge, that only the
+/// exact f64 division can tell).
+///
+/// The f32 quotient differs from the exact one by at most about 2^-22 (|x| + |o|) / s cells
+/// (rounding x, o, their difference and the product); the margin is 4 times that, plus 1e-6.
+#[inline(always)]
+fn fast_axis(x: f32, o: f32, inv: f32, n: f32) -> (u32, bool, bool) {
+    let q = (x - o) * inv;
+    let f = q.floor();
+    let frac = q - f;
+    let margin = (x.abs() + o.abs()) * (inv * (1.0 / 1_048_576.0)) + 1e-6;
+    let near = ((frac < margin) | (frac > 1.0 - margin)) & (f >= -1.0) & (f <= n);
+    let inside = (f >= 0.0) & (f < n);
+    let clamped = f.max(0.0).min(n - 1.0);
+    // SAFETY: `clamped` is finite and in [0, n - 1] (max/min drop a NaN), n <= 65536, so it is
+    // representable as i32. (A plain `as` cast would not vectorise.)
+    let i = unsafe { clamped.to_int_unchecked::<i32>() } as u32;
+    (i, inside, near)
+}
+
+/// `floor(d / s)` by exact f64 division, when it lies in `[0, n)`.
+#[inline]
+fn exact_axis(d: f64, s: f64, n: f32) -> Option<u32> {
+    let q = (d / s).floor();
+    (q >= 0.0 && q < n as f64).then_some(q as u32)
+}
+
+impl Geometry {
+    /// Fills `b.cell` for the first `len` points: the flat cell index, or the sentinel for a
+    /// dropped point; counts the block's used and non-finite points.
+    #[inline(always)]
+    fn locate(&self, b: &mut Block, len: usize) {
+        let mut any_near = false;
+        for k in 0..len {
+            let (ix, in_x, near_x) = fast_axis(b.x[k], self.ox32, self.inv32, self.w);
+            let (iy, in_y, near_y) = fast_axis(b.y[k], self.oy32, self.inv32, self.h);
+            let fin = b.finite[k];
+            b.cell[k] = if fin & in_x & in_y { iy * self.width + ix } else { self.sentinel };
+            let near = fin & (near_x | near_y);
+            b.near_edge[k] = near;
+            any_near |= near;
+        }
+        if any_near {
+            for k in 0..len {
+                if b.near_edge[k] {
+                    let cx = exact_axis(b.x64[k] - self.ox, self.s, self.w);
+                    let cy = exact_axis(b.y64[k] - self.oy, self.s, self.h);
+                    b.cell[k] = match (cx, cy) {
+                        (Some(ix), Some(iy)) => iy * self.width + ix,
+                        _ => self.sentinel,
+                    };
+                }
+            }
+        }
+        let (mut nonfinite, mut used) = (0, 0);
+        for k in 0..len {
+            nonfinite += !b.finite[k] as usize;
+            used += (b.cell[k] != self.sentinel) as usize;
+        }
+        b.nonfinite = nonfinite;
+        b.used = used;
+    }
+}
+
+/// One call's pass: the grid, its geometry, and the counters.
+struct Frame<'g> {
+    grid: &'g mut OccupancyGrid,
+    geo: Geometry,
+    report: VoxelizeReport,
+}
+
+impl<'g> Frame<'g> {
+    fn begin(grid: &'g mut OccupancyGrid) -> Self {
+        let (o, s) = (grid.origin(), grid.cell_size());
+        let geo = Geometry {
+            ox: o.x,
+            oy: o.y,
+            s,
+            ox32: o.x as f32,
+            oy32: o.y as f32,
+            inv32: (1.0 / s) as f32,
+            w: grid.width() as f32,
+            h: grid.height() as f32,
+            width: grid.width() as u32,
+            sentinel: grid.values().len() as u32,
+        };
+        Frame {
+            geo,
+            report: VoxelizeReport::default(),
+            grid,
+        }
+    }
+
+    /// Adds the first `len` located points of `b` to their cells' evidence and frame flags.
+    #[inline(never)]
+    fn apply(&mut self, b: &Block, len: usize) {
+        self.report.dropped_nonfinite += b.nonfinite;
+        self.report.points_used += b.used;
+        self.report.dropped_outside += len - b.nonfinite - b.used;
+        // Runs of points in one cell (the common case in an organised camera cloud, where
+        // neighbouring pixels share a cell) are merged in registers and written once.
+        if len == 0 {
+            return;
+        }
+        let evidence = &mut self.grid.evidence[..];
+        let flags = &mut self.grid.frame_flags[..];
+        let dirty = &mut self.grid.dirty[..];
+        let mut commit = |i: u32, z_min: f32, z_max: f32, count: u32, flag: u8| {
+            let i = i as usize;
+            let e = &mut evidence[i];
+            e.count = e.count.saturating_add(count);
+            e.z_min = e.z_min.min(z_min);
+            e.z_max = e.z_max.max(z_max);
+            flags[i] |= flag;
+            dirty[i / DIRTY_BLOCK] = 1;
+        };
+        let mut run = (b.cell[0], b.z[0], b.z[0], 1u32, 1 | (b.obstacle[0] << 1));
+        for k in 1..len {
+            let (i, z) = (b.cell[k], b.z[k]);
+            let flag = 1 | (b.obstacle[k] << 1);
+            if i == run.0 {
+                run = (i, run.1.min(z), run.2.max(z), run.3 + 1, run.4 | flag);
+            } else {
+                commit(run.0, run.1, run.2, run.3, run.4);
+                run = (i, z, z, 1, flag);
+            }
+        }
+        commit(run.0, run.1, run.2, run.3, run.4);
+    }
+
+    /// Fuses each flagged cell's verdict into its value, collecting the changes, and clears the
+    /// scratch for the next call.
+    #[inline(never)]
+    fn finish(self) -> VoxelizeReport {
+        let Frame {
+            grid, mut report, ..
+        } = self;
+        let n = grid.values.len();
+        let width = grid.width();
+        let latest = matches!(grid.rule(), UpdateRule::Latest);
+        let mut changed_here = [false; DIRTY_BLOCK];
+        for blk in 0..n.div_ceil(DIRTY_BLOCK) {
+            if grid.dirty[blk] == 0 {
+                continue;
+            }
+            let (lo, hi) = (blk * DIRTY_BLOCK, ((blk + 1) * DIRTY_BLOCK).min(n));
+            if latest {
+                // Branch-free over the block (vectorised): the frame's verdict replaces the value.
+                let (flags, values) = (&mut grid.frame_flags[lo..hi], &mut grid.values[lo..hi]);
+                let mut any = false;
+                for j in 0..hi - lo {
+                    let (f, old) = (flags[j], values[j]);
+                    let new = if f != 0 { (f >> 1) & 1 } else { old };
+                    report.cells_observed += (f != 0) as usize;
+                    changed_here[j] = new != old;
+                    any |= new != old;
+                    values[j] = new;
+                    flags[j] = 0;
+                }
+                if any {
+                    for (j, _) in changed_here[..hi - lo].iter().enumerate().filter(|(_, c)| **c) {
+                        let i = lo + j;
+                        report.changed.push([(i % width) as i64, (i / width) as i64]);
+                    }
+                }
+            } else {
+                for i in lo..hi {
+                    let f = grid.frame_flags[i];
+                    if f == 0 {
+                        continue;
+                    }
+                    grid.frame_flags[i] = 0;
+                    report.cells_observed += 1;
+                    let new = grid.fuse(i, f & 2 != 0);
+                    if grid.values[i] != new {
+                        grid.values[i] = new;
+                        report.changed.push([(i % width) as i64, (i / width) as i64]);
+                    }
+                }
+            }
+        }
+        // The sentinel's scratch (its evidence is never read).
+        grid.frame_flags[n] = 0;
+        grid.dirty.fill(0);
+        report
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::{UpdateRule, FREE, OCCUPIED, UNKNOWN};
+    use ndarray::{Array1, Array2};
+    use proptest::prelude::*;
+
+    /// The rule written the plain way: exact division, a map of cell -> saw obstacle.
+    fn reference(
+        grid: &OccupancyGrid,
+        points: &[[f64; 3]],
+        labels: &[u8],
+    ) -> (Vec<u8>, usize, usize, usize) {
+        let mut values = grid.values().to_vec();
+        let mut seen = std::collections::BTreeMap::new();
+        let (mut used, mut outside, mut nonfinite) = (0, 0, 0);
+        for (p, &l) in points.iter().zip(labels) {
+            if !p.iter().all(|c| c.is_finite()) {
+                nonfinite += 1;
+                continue;
+            }
+            let fx = ((p[0] - grid.origin().x) / grid.cell_size()).floor();
+            let fy = ((p[1] - grid.origin().y) / grid.cell_size()).floor();
+            if fx < 0.0 || fy < 0.0 || fx >= grid.width() as f64 || fy >= grid.height() as f64 {
+                outside += 1;
+                continue;
+            }
+            used += 1;
+            let i = fy as usize * grid.width() + fx as usize;
+            *seen.entry(i).or_insert(false) |= l == 1;
+        }
+        for (i, obstacle) in seen {
+            values[i] = if obstacle { OCCUPIED } else { FREE };
+        }
+        (values, used, outside, nonfinite)
+    }
+
+    fn run(grid: &mut OccupancyGrid, points: &[[f64; 3]], labels: &[u8]) -> VoxelizeReport {
+        let flat: Vec<f64> = points.iter().flatten().copied().collect();
+        let p = Array2::from_shape_vec((points.len(), 3), flat).unwrap();
+        let l = Array1::from_vec(labels.to_vec());
+        voxelize(grid, p.view(), l.view()).unwrap()
+    }
+
+    fn coord() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            8 => -3.0f64..15.0,
+            // exactly on cell edges (multiples of the cell size)
+            3 => (-15i32..75).prop_map(|k| k as f64 * 0.2),
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(-1e300),
+            1 => Just(1e300),
+        ]
+    }
+
+    proptest! {
+        #[test]
+        fn equals_reference(
+            frames in prop::collection::vec(
+                prop::collection::vec(((coord(), coord(), coord()), 0u8..2), 0..300), 1..4),
+            ox in -2.0f64..2.0,
+        ) {
+            let mut grid = OccupancyGrid::new(50, 40, 0.2, [ox, -1.0], UpdateRule::Latest).unwrap();
+            for frame in frames {
+                let pts: Vec<[f64; 3]> = frame.iter().map(|((x, y, z), _)| [*x, *y, *z]).collect();
+                let labels: Vec<u8> = frame.iter().map(|(_, l)| *l).collect();
+                let before = grid.values().to_vec();
+                let (want, used, outside, nonfinite) = reference(&grid, &pts, &labels);
+                let report = run(&mut grid, &pts, &labels);
+                prop_assert_eq!(grid.values(), &want[..]);
+                prop_assert_eq!(report.points_used, used);
+                prop_assert_eq!(report.dropped_outside, outside);
+                prop_assert_eq!(report.dropped_nonfinite, nonfinite);
+                let mut changed: Vec<usize> = (0..want.len()).filter(|&i| before[i] != want[i]).collect();
+                let mut got: Vec<usize> = report.changed.iter().map(|[x, y]| (*y as usize) * 50 + *x as usize).collect();
+                changed.sort();
+                got.sort();
+                prop_assert_eq!(got, changed);
+            }
+        }
+
+        #[test]
+        fn strided_equals_contiguous(pts in prop::collection::vec((coord(), coord(), coord()), 0..200)) {
+            let n = pts.len();
+            let mut wide = Array2::<f32>::zeros((n, 6));
+            for (k, (x, y, z)) in pts.iter().enumerate() {
+                wide[[k, 0]] = *x as f32; wide[[k, 2]] = *y as f32; wide[[k, 4]] = *z as f32;
+            }
+            let strided = wide.slice(ndarray::s![.., ..;2]);
+            let contiguous = strided.to_owned();
+            let labels = Array1::from_iter((0..n).map(|k| (k % 3 == 0) as u8));
+            let mut a = OccupancyGrid::new(50, 40, 0.2, [0.0, 0.0], UpdateRule::Latest).unwrap();
+            let mut b = a.clone();
+            let ra = voxelize(&mut a, strided, labels.view()).unwrap();
+            let rb = voxelize(&mut b, contiguous.view(), labels.view()).unwrap();
+            prop_assert_eq!(ra, rb);
+            prop_assert_eq!(a.values(), b.values());
+        }
+    }
+
+    #[test]
+    fn bad_input_leaves_grid_untouched() {
+        let mut g = OccupancyGrid::new(10, 10, 1.0, [0.0, 0.0], UpdateRule::Latest).unwrap();
+        let p = Array2::<f64>::from_elem((3, 3), 0.5);
+        let e = voxelize(&mut g, p.view(), Array1::from_vec(vec![0u8, 1, 2]).view()).unwrap_err();
+        assert!(e.to_string().contains("2 at index 2"), "{e}");
+        let e = voxelize(&mut g, p.view(), Array1::from_vec(vec![0u8, 1]).view()).unwrap_err();
+        assert!(e.to_string().starts_with("labels"), "{e}");
+        let p2 = Array2::<f64>::zeros((3, 2));
+        assert!(voxelize(&mut g, p2.view(), Array1::from_vec(vec![0u8; 3]).view()).is_err());
+        assert!(g.values().iter().all(|&v| v == UNKNOWN));
+        assert!(g.height_evidence(0).is_none());
+    }
+
+    #[test]
+    fn height_evidence_accumulates() {
+        let mut g = OccupancyGrid::new(10, 10, 1.0, [0.0, 0.0], UpdateRule::Latest).unwrap();
+        run(&mut g, &[[0.5, 0.5, 1.0], [0.5, 0.5, -2.0]], &[0, 0]);
+        run(&mut g, &[[0.5, 0.5, 3.0]], &[0]);
+        assert_eq!(g.height_evidence(0), Some((-2.0, 3.0, 3)));
+    }
+
+    #[test]
+    fn latest_frame_wins() {
+        let mut g = OccupancyGrid::new(10, 10, 1.0, [0.0, 0.0], UpdateRule::Latest).unwrap();
+        let r = run(&mut g, &[[0.5, 0.5, 0.0], [0.5, 0.5, 0.0]], &[0, 1]);
+        assert_eq!(g.get(0, 0), Some(OCCUPIED));
+        assert_eq!(r.changed, vec![[0, 0]]);
+        let r = run(&mut g, &[[0.5, 0.5, 0.0]], &[0]);
+        assert_eq!(g.get(0, 0), Some(FREE));
+        assert_eq!(r.changed, vec![[0, 0]]);
+        let r = run(&mut g, &[[0.5, 0.5, 0.0]], &[0]);
+        assert!(r.changed.is_empty());
+    }
+
+    #[test]
+    fn log_odds_needs_repeated_evidence_to_flip() {
+        let rule = UpdateRule::log_odds(0.7, 0.4).unwrap();
+        let mut g = OccupancyGrid::new(10, 10, 1.0, [0.0, 0.0], rule).unwrap();
+        run(&mut g, &[[0.5, 0.5, 0.0]], &[1]);
+        assert_eq!(g.get(0, 0), Some(OCCUPIED)); // +0.85
+        run(&mut g, &[[0.5, 0.5, 0.0]], &[0]);
+        assert_eq!(g.get(0, 0), Some(OCCUPIED)); // +0.44
+        run(&mut g, &[[0.5, 0.5, 0.0]], &[0]);
+        assert_eq!(g.get(0, 0), Some(OCCUPIED)); // +0.04
+        run(&mut g, &[[0.5, 0.5, 0.0]], &[0]);
+        assert_eq!(g.get(0, 0), Some(FREE)); // -0.37
+    }
+
+    #[test]
+    fn edge_points_match_division() {
+        // 0.1 * 3 / 0.1 is 3.0000000000000004 in f64; x / s must be floored as written.
+        let mut g = OccupancyGrid::new(100, 1, 0.1, [0.0, 0.0], UpdateRule::Latest).unwrap();
+        let xs: Vec<f64> = (0..100).map(|k| k as f64 * 0.1).collect();
+        let pts: Vec<[f64; 3]> = xs.iter().map(|&x| [x, 0.0, 0.0]).collect();
+        let labels = vec![1u8; pts.len()];
+        let (want, ..) = reference(&g, &pts, &labels);
+        run(&mut g, &pts, &labels);
+        assert_eq!(g.values(), &want[..]);
+    }
+}

@@ -1,0 +1,347 @@
+//! Python classes `OccupancyGrid` and `VoxelizeReport`, and the function `voxelize`.
+
+use ndarray::{Array1, Array2};
+use numpy::{Element, IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use planner_core::{Coord, Label, OccupancyGrid, UpdateRule, VoxelizeReport};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+
+use crate::arrays::{self, Floats2, Labels};
+use crate::each_label;
+use crate::errors::{run_detached, to_pyerr};
+
+fn rule_from(update: &str, p_hit: f64, p_miss: f64) -> PyResult<UpdateRule> {
+    match update {
+        "latest" => Ok(UpdateRule::Latest),
+        "log_odds" => UpdateRule::log_odds(p_hit, p_miss).map_err(to_pyerr),
+        other => Err(PyValueError::new_err(format!(
+            "update: expected 'latest' or 'log_odds', got {other:?}"
+        ))),
+    }
+}
+
+fn side(value: i64, arg: &str) -> PyResult<usize> {
+    usize::try_from(value)
+        .ok()
+        .filter(|v| (1..=planner_core::grid::MAX_SIDE).contains(v))
+        .ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "{arg}: expected 1 to {} cells, got {value}",
+                planner_core::grid::MAX_SIDE
+            ))
+        })
+}
+
+fn origin_from(obj: &Bound<'_, PyAny>) -> PyResult<[f64; 2]> {
+    let pair: Option<Vec<f64>> = obj.extract().ok();
+    match pair.as_deref() {
+        Some(&[x, y]) => Ok([x, y]),
+        _ => Err(PyTypeError::new_err(format!(
+            "origin: expected a pair of numbers (x, y) in metres, got {}",
+            obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "?".into())
+        ))),
+    }
+}
+
+fn pairs_to_array(pairs: Vec<[i64; 2]>) -> Array2<i64> {
+    let m = pairs.len();
+    Array2::from_shape_vec((m, 2), pairs.into_flattened()).expect("m x 2 elements")
+}
+
+/// A 2-D occupancy grid over the map: cell values, per-cell height evidence, the rule that fuses
+/// new observations, and conversions between metres and cells.
+#[pyclass(name = "OccupancyGrid", module = "offroad._planner")]
+pub struct PyOccupancyGrid {
+    pub inner: OccupancyGrid,
+}
+
+#[pymethods]
+impl PyOccupancyGrid {
+    #[new]
+    #[pyo3(signature = (width=600, height=600, cell_size=0.2, origin=None, *, update="latest", p_hit=0.7, p_miss=0.4))]
+    fn new(
+        width: i64,
+        height: i64,
+        cell_size: f64,
+        origin: Option<&Bound<'_, PyAny>>,
+        update: &str,
+        p_hit: f64,
+        p_miss: f64,
+    ) -> PyResult<Self> {
+        let (w, h) = (side(width, "width")?, side(height, "height")?);
+        let origin = origin.map(origin_from).transpose()?.unwrap_or([0.0, 0.0]);
+        let rule = rule_from(update, p_hit, p_miss)?;
+        let inner = OccupancyGrid::new(w, h, cell_size, origin, rule).map_err(to_pyerr)?;
+        Ok(PyOccupancyGrid { inner })
+    }
+
+    /// A grid holding `cells` ((height, width) uint8 of FREE, OCCUPIED, UNKNOWN), copied.
+    #[staticmethod]
+    #[pyo3(signature = (cells, cell_size=0.2, origin=None, *, update="latest", p_hit=0.7, p_miss=0.4))]
+    fn from_array(
+        cells: &Bound<'_, PyAny>,
+        cell_size: f64,
+        origin: Option<&Bound<'_, PyAny>>,
+        update: &str,
+        p_hit: f64,
+        p_miss: f64,
+    ) -> PyResult<Self> {
+        let arr = arrays::grid_values(cells, "cells")?;
+        let view = arr.as_array();
+        let (h, w) = view.dim();
+        let (w, h) = (side(w as i64, "cells width")?, side(h as i64, "cells height")?);
+        let origin = origin.map(origin_from).transpose()?.unwrap_or([0.0, 0.0]);
+        let rule = rule_from(update, p_hit, p_miss)?;
+        let values: Vec<u8> = view.iter().copied().collect();
+        let inner =
+            OccupancyGrid::from_values(&values, w, h, cell_size, origin, rule).map_err(to_pyerr)?;
+        Ok(PyOccupancyGrid { inner })
+    }
+
+    #[getter]
+    fn width(&self) -> usize {
+        self.inner.width()
+    }
+    #[getter]
+    fn height(&self) -> usize {
+        self.inner.height()
+    }
+    /// (height, width), the shape of `to_array()`.
+    #[getter]
+    fn shape(&self) -> (usize, usize) {
+        (self.inner.height(), self.inner.width())
+    }
+    #[getter]
+    fn cell_size(&self) -> f64 {
+        self.inner.cell_size()
+    }
+    #[getter]
+    fn origin(&self) -> (f64, f64) {
+        (self.inner.origin().x, self.inner.origin().y)
+    }
+    /// The fusion rule: 'latest' or 'log_odds'.
+    #[getter]
+    fn update(&self) -> &'static str {
+        match self.inner.rule() {
+            UpdateRule::Latest => "latest",
+            UpdateRule::LogOdds { .. } => "log_odds",
+        }
+    }
+
+    /// A copy of the cell values, shape (height, width), indexed [iy, ix].
+    fn to_array<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<u8>> {
+        let (w, h) = (self.inner.width(), self.inner.height());
+        Array2::from_shape_vec((h, w), self.inner.values().to_vec())
+            .expect("h x w values")
+            .into_pyarray(py)
+    }
+
+    /// The value of cell (ix, iy); IndexError outside the grid.
+    fn __getitem__(&self, cell: (i64, i64)) -> PyResult<u8> {
+        self.inner.get(cell.0, cell.1).ok_or_else(|| {
+            pyo3::exceptions::PyIndexError::new_err(format!(
+                "cell: ({}, {}) is outside the {} x {} grid",
+                cell.0,
+                cell.1,
+                self.inner.width(),
+                self.inner.height()
+            ))
+        })
+    }
+
+    /// Sets each (ix, iy) row of `cells` to `value`; returns the cells that changed, (M, 2)
+    /// int64. Every cell is checked first: on error nothing is written.
+    fn set_cells<'py>(
+        &mut self,
+        py: Python<'py>,
+        cells: &Bound<'py, PyAny>,
+        value: i64,
+    ) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let cells = arrays::cells(cells, "cells")?;
+        let value = u8::try_from(value).map_err(|_| {
+            PyValueError::new_err(format!("value: expected 0 (free), 1 (occupied) or 255 (unknown), got {value}"))
+        })?;
+        let changed = self.inner.set_cells(&cells, value).map_err(to_pyerr)?;
+        Ok(pairs_to_array(changed).into_pyarray(py))
+    }
+
+    /// The cells holding map points (N, 2 or 3; z is ignored): (N, 2) int64 (ix, iy), not
+    /// limited to the grid. ValueError for a non-finite point.
+    fn world_to_cells<'py>(
+        &self,
+        py: Python<'py>,
+        points: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let pts = Floats2::extract(points, "points", &[2, 3])?;
+        let mut out = Vec::new();
+        macro_rules! go {
+            ($a:expr) => {{
+                let view = $a.as_array();
+                out.reserve(view.nrows());
+                for (k, row) in view.rows().into_iter().enumerate() {
+                    let (x, y) = (row[0] as f64, row[1] as f64);
+                    out.push(self.inner.world_to_cell(x, y).ok_or_else(|| {
+                        PyValueError::new_err(format!(
+                            "points: row {k} ({x}, {y}) has no cell (not finite, or too far out)"
+                        ))
+                    })?);
+                }
+            }};
+        }
+        match &pts {
+            Floats2::F32(a) => go!(a),
+            Floats2::F64(a) => go!(a),
+        }
+        Ok(pairs_to_array(out).into_pyarray(py))
+    }
+
+    /// The centres of `cells` ((M, 2) integer (ix, iy)) in map metres, (M, 2) float64.
+    fn cells_to_world<'py>(
+        &self,
+        py: Python<'py>,
+        cells: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let cells = arrays::cells(cells, "cells")?;
+        let flat: Vec<f64> = cells
+            .iter()
+            .flat_map(|&[ix, iy]| {
+                let p = self.inner.cell_to_world(ix, iy);
+                [p.x, p.y]
+            })
+            .collect();
+        Ok(Array2::from_shape_vec((cells.len(), 2), flat)
+            .expect("m x 2")
+            .into_pyarray(py))
+    }
+
+    /// Whether each (ix, iy) row of `cells` lies inside the grid, (M,) bool.
+    fn contains<'py>(
+        &self,
+        py: Python<'py>,
+        cells: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        let cells = arrays::cells(cells, "cells")?;
+        let inside: Array1<bool> = cells
+            .iter()
+            .map(|&[ix, iy]| self.inner.index(ix, iy).is_some())
+            .collect();
+        Ok(inside.into_pyarray(py))
+    }
+
+    /// What the points told each cell about height, over every frame so far:
+    /// (z_min, z_max, count), each (height, width); z is NaN where no point fell.
+    #[allow(clippy::type_complexity)]
+    fn height_stats<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> (
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray2<u32>>,
+    ) {
+        let (w, h) = (self.inner.width(), self.inner.height());
+        let n = w * h;
+        let (mut lo, mut hi, mut count) = (vec![f32::NAN; n], vec![f32::NAN; n], vec![0u32; n]);
+        for i in 0..n {
+            if let Some((a, b, c)) = self.inner.height_evidence(i) {
+                (lo[i], hi[i], count[i]) = (a, b, c);
+            }
+        }
+        let shape = |v| Array2::from_shape_vec((h, w), v).expect("h x w");
+        (
+            shape(lo).into_pyarray(py),
+            shape(hi).into_pyarray(py),
+            Array2::from_shape_vec((h, w), count).expect("h x w").into_pyarray(py),
+        )
+    }
+
+    /// Forgets all height evidence; cell values stay.
+    fn clear_height_stats(&mut self) {
+        self.inner.clear_height_evidence();
+    }
+
+    fn __repr__(&self) -> String {
+        let o = self.inner.origin();
+        format!(
+            "OccupancyGrid(width={}, height={}, cell_size={}, origin=({}, {}), update='{}')",
+            self.inner.width(),
+            self.inner.height(),
+            self.inner.cell_size(),
+            o.x,
+            o.y,
+            self.update()
+        )
+    }
+}
+
+/// What one `voxelize` call did.
+#[pyclass(name = "VoxelizeReport", module = "offroad._planner", frozen)]
+pub struct PyVoxelizeReport {
+    #[pyo3(get)]
+    points_used: usize,
+    #[pyo3(get)]
+    dropped_outside: usize,
+    #[pyo3(get)]
+    dropped_nonfinite: usize,
+    #[pyo3(get)]
+    cells_observed: usize,
+    /// Cells whose value changed, (M, 2) int64 (ix, iy), in the order points first reached them.
+    #[pyo3(get)]
+    changed_cells: Py<PyArray2<i64>>,
+}
+
+#[pymethods]
+impl PyVoxelizeReport {
+    fn __repr__(&self, py: Python<'_>) -> String {
+        format!(
+            "VoxelizeReport(points_used={}, dropped_outside={}, dropped_nonfinite={}, cells_observed={}, changed_cells=<{} cells>)",
+            self.points_used,
+            self.dropped_outside,
+            self.dropped_nonfinite,
+            self.cells_observed,
+            self.changed_cells.bind(py).len().unwrap_or(0)
+        )
+    }
+}
+
+fn voxelize_views<T: Coord + Element, L: Label + Element>(
+    py: Python<'_>,
+    grid: &mut OccupancyGrid,
+    points: &PyReadonlyArray2<'_, T>,
+    labels: &PyReadonlyArray1<'_, L>,
+) -> PyResult<VoxelizeReport> {
+    let (p, l) = (points.as_array(), labels.as_array());
+    run_detached(py, || planner_core::voxelize(grid, p, l))
+}
+
+/// Voxelises labelled points into `grid`.
+///
+/// `points`: (N, 3) float32 or float64, map frame, metres. `labels`: (N,) bool or integer,
+/// 0 drivable and 1 not drivable. A cell receiving any not-drivable point saw an obstacle, one
+/// receiving only drivable points saw free ground; the grid's update rule fuses that with the
+/// cell's past. Runs with the GIL released and copies no input.
+#[pyfunction]
+pub fn voxelize(
+    py: Python<'_>,
+    grid: &Bound<'_, PyOccupancyGrid>,
+    points: &Bound<'_, PyAny>,
+    labels: &Bound<'_, PyAny>,
+) -> PyResult<PyVoxelizeReport> {
+    let pts = Floats2::extract(points, "points", &[3])?;
+    let labels = Labels::extract(labels, "labels")?;
+    let mut grid = grid.try_borrow_mut().map_err(|_| {
+        PyValueError::new_err("grid: is in use by another call (e.g. from another thread)")
+    })?;
+    let g = &mut grid.inner;
+    let report = match &pts {
+        Floats2::F32(p) => each_label!(&labels, l => voxelize_views(py, g, p, l)),
+        Floats2::F64(p) => each_label!(&labels, l => voxelize_views(py, g, p, l)),
+    }?;
+    Ok(PyVoxelizeReport {
+        points_used: report.points_used,
+        dropped_outside: report.dropped_outside,
+        dropped_nonfinite: report.dropped_nonfinite,
+        cells_observed: report.cells_observed,
+        changed_cells: pairs_to_array(report.changed).into_pyarray(py).unbind(),
+    })
+}

@@ -1,0 +1,21 @@
+//! `offroad._planner`: the thin pyo3 face of `planner_core`. It converts numpy arrays, runs the
+//! core with the GIL released, and maps errors; no planning logic lives here.
+
+use pyo3::prelude::*;
+
+mod arrays;
+mod errors;
+mod grid;
+
+#[pymodule]
+fn _planner(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("FREE", planner_core::FREE)?;
+    m.add("OCCUPIED", planner_core::OCCUPIED)?;
+    m.add("UNKNOWN", planner_core::UNKNOWN)?;
+    m.add("MAX_CELLS", planner_core::grid::MAX_CELLS)?;
+    m.add_class::<grid::PyOccupancyGrid>()?;
+    m.add_class::<grid::PyVoxelizeReport>()?;
+    m.add_function(wrap_pyfunction!(grid::voxelize, m)?)?;
+    Ok(())
+}
