@@ -123,18 +123,20 @@ pub fn voxelize<T: Coord, L: Label>(
             }
         }
         _ => {
-            let mut k = 0;
+            // Strided views are gathered a block at a time into a small contiguous buffer.
+            let (mut pbuf, mut lbuf) = (Vec::with_capacity(3 * BLOCK), Vec::with_capacity(BLOCK));
             for (row, &label) in points.rows().into_iter().zip(labels.iter()) {
-                block.load(k, row[0], row[1], row[2], label);
-                k += 1;
-                if k == BLOCK {
-                    geo.locate(&mut block, k);
-                    frame.apply(&block, k);
-                    k = 0;
+                pbuf.extend([row[0], row[1], row[2]]);
+                lbuf.push(label);
+                if lbuf.len() == BLOCK {
+                    fill_and_locate(&geo, &mut block, &pbuf, &lbuf);
+                    frame.apply(&block, BLOCK);
+                    pbuf.clear();
+                    lbuf.clear();
                 }
             }
-            geo.locate(&mut block, k);
-            frame.apply(&block, k);
+            fill_and_locate(&geo, &mut block, &pbuf, &lbuf);
+            frame.apply(&block, lbuf.len());
         }
     }
     Ok(frame.finish())
@@ -144,6 +146,8 @@ pub fn voxelize<T: Coord, L: Label>(
 /// compiler vectorises it), then the block's cells are updated. Dropped points are sent to the
 /// grid's sentinel cell instead of branching.
 const BLOCK: usize = 256;
+/// Points merged at once when they share their run's cell.
+const GROUP: usize = 8;
 
 /// Loads a block from contiguous (N, 3) points and finds its cells, with AVX2 where the CPU has it.
 #[inline(always)]
@@ -171,13 +175,11 @@ fn fill_and_locate_generic<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc
     for (k, (xyz, &label)) in pc.chunks_exact(3).zip(lc).enumerate() {
         b.load(k, xyz[0], xyz[1], xyz[2], label);
     }
-    geo.locate(b, lc.len());
+    geo.locate(b, lc.len(), |k| (pc[3 * k].to_f64(), pc[3 * k + 1].to_f64()));
 }
 
-/// One block of points: the coordinates as given (f64) and rounded (f32), then their cells.
+/// One block of points: the coordinates rounded to f32, then their cells.
 struct Block {
-    x64: [f64; BLOCK],
-    y64: [f64; BLOCK],
     x: [f32; BLOCK],
     y: [f32; BLOCK],
     z: [f32; BLOCK],
@@ -192,8 +194,6 @@ struct Block {
 impl Block {
     fn new() -> Box<Self> {
         Box::new(Block {
-            x64: [0.0; BLOCK],
-            y64: [0.0; BLOCK],
             x: [0.0; BLOCK],
             y: [0.0; BLOCK],
             z: [0.0; BLOCK],
@@ -208,8 +208,6 @@ impl Block {
 
     #[inline(always)]
     fn load<T: Coord, L: Label>(&mut self, k: usize, x: T, y: T, z: T, label: L) {
-        self.x64[k] = x.to_f64();
-        self.y64[k] = y.to_f64();
         self.x[k] = x.to_f32();
         self.y[k] = y.to_f32();
         self.z[k] = z.to_f32();
@@ -263,9 +261,10 @@ fn exact_axis(d: f64, s: f64, n: f32) -> Option<u32> {
 
 impl Geometry {
     /// Fills `b.cell` for the first `len` points: the flat cell index, or the sentinel for a
-    /// dropped point; counts the block's used and non-finite points.
+    /// dropped point; counts the block's used and non-finite points. `original(k)` gives point
+    /// k's (x, y) as given, for the exact check near cell edges.
     #[inline(always)]
-    fn locate(&self, b: &mut Block, len: usize) {
+    fn locate(&self, b: &mut Block, len: usize, original: impl Fn(usize) -> (f64, f64)) {
         let mut any_near = false;
         for k in 0..len {
             let (ix, in_x, near_x) = fast_axis(b.x[k], self.ox32, self.inv32, self.w);
@@ -279,8 +278,9 @@ impl Geometry {
         if any_near {
             for k in 0..len {
                 if b.near_edge[k] {
-                    let cx = exact_axis(b.x64[k] - self.ox, self.s, self.w);
-                    let cy = exact_axis(b.y64[k] - self.oy, self.s, self.h);
+                    let (x, y) = original(k);
+                    let cx = exact_axis(x - self.ox, self.s, self.w);
+                    let cy = exact_axis(y - self.oy, self.s, self.h);
                     b.cell[k] = match (cx, cy) {
                         (Some(ix), Some(iy)) => iy * self.width + ix,
                         _ => self.sentinel,
@@ -327,9 +327,28 @@ impl<'g> Frame<'g> {
         }
     }
 
-    /// Adds the first `len` located points of `b` to their cells' evidence and frame flags.
-    #[inline(never)]
+    /// Adds the first `len` located points of `b` to their cells' evidence and frame flags
+    /// (with AVX2 where the CPU has it).
     fn apply(&mut self, b: &Block, len: usize) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU was just checked for AVX2.
+                unsafe { self.apply_avx2(b, len) };
+                return;
+            }
+        }
+        self.apply_generic(b, len);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn apply_avx2(&mut self, b: &Block, len: usize) {
+        self.apply_generic(b, len);
+    }
+
+    #[inline(always)]
+    fn apply_generic(&mut self, b: &Block, len: usize) {
         self.report.dropped_nonfinite += b.nonfinite;
         self.report.points_used += b.used;
         self.report.dropped_outside += len - b.nonfinite - b.used;
@@ -345,21 +364,40 @@ impl<'g> Frame<'g> {
             let i = i as usize;
             let e = &mut evidence[i];
             e.count = e.count.saturating_add(count);
-            e.z_min = e.z_min.min(z_min);
-            e.z_max = e.z_max.max(z_max);
+            e.z_min = min(e.z_min, z_min);
+            e.z_max = max(e.z_max, z_max);
             flags[i] |= flag;
             dirty[i / DIRTY_BLOCK] = 1;
         };
-        let mut run = (b.cell[0], b.z[0], b.z[0], 1u32, 1 | (b.obstacle[0] << 1));
-        for k in 1..len {
-            let (i, z) = (b.cell[k], b.z[k]);
-            let flag = 1 | (b.obstacle[k] << 1);
-            if i == run.0 {
-                run = (i, run.1.min(z), run.2.max(z), run.3 + 1, run.4 | flag);
-            } else {
-                commit(run.0, run.1, run.2, run.3, run.4);
-                run = (i, z, z, 1, flag);
+        let mut run = (b.cell[0], b.z[0], b.z[0], 0u32, 0u8);
+        let mut k = 0;
+        while k < len {
+            // Eight points in the run's cell at once (vectorised); otherwise one by one.
+            if k + GROUP <= len {
+                let cells: &[u32; GROUP] = b.cell[k..k + GROUP].try_into().expect("GROUP cells");
+                let same = cells.iter().fold(true, |a, &c| a & (c == run.0));
+                if same {
+                    let z: &[f32; GROUP] = b.z[k..k + GROUP].try_into().expect("GROUP z");
+                    let ob = b.obstacle[k..k + GROUP].iter().fold(0, |a, &o| a | o);
+                    let lo = z.iter().fold(f32::INFINITY, |a, &v| min(a, v));
+                    let hi = z.iter().fold(f32::NEG_INFINITY, |a, &v| max(a, v));
+                    run = (run.0, min(run.1, lo), max(run.2, hi), run.3 + GROUP as u32, run.4 | 1 | (ob << 1));
+                    k += GROUP;
+                    continue;
+                }
             }
+            let end = (k + GROUP).min(len);
+            for k in k..end {
+                let (i, z) = (b.cell[k], b.z[k]);
+                let flag = 1 | (b.obstacle[k] << 1);
+                if i == run.0 {
+                    run = (i, min(run.1, z), max(run.2, z), run.3 + 1, run.4 | flag);
+                } else {
+                    commit(run.0, run.1, run.2, run.3, run.4);
+                    run = (i, z, z, 1, flag);
+                }
+            }
+            k = end;
         }
         commit(run.0, run.1, run.2, run.3, run.4);
     }
@@ -419,6 +457,28 @@ impl<'g> Frame<'g> {
         grid.frame_flags[n] = 0;
         grid.dirty.fill(0);
         report
+    }
+}
+
+/// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule
+/// costs a blend). z is finite for every point that reaches a real cell: only the sentinel ever
+/// sees a NaN, and its evidence is never read.
+#[inline(always)]
+fn min(a: f32, b: f32) -> f32 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// The larger of two z values (see [`min`]).
+#[inline(always)]
+fn max(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
     }
 }
 
