@@ -104,7 +104,7 @@ pub fn voxelize<T: Coord, L: Label>(
             labels.len(),
         ));
     }
-    if let Some((k, bad)) = labels.iter().enumerate().find(|(_, l)| l.obstacle().is_none()) {
+    if let Some((k, bad)) = first_invalid_label(labels) {
         return Err(Error::invalid(
             "labels",
             "0 (drivable) or 1 (not drivable)",
@@ -140,6 +140,25 @@ pub fn voxelize<T: Coord, L: Label>(
         }
     }
     Ok(frame.finish())
+}
+
+/// The first label that is neither 0 nor 1, checked a chunk at a time without early exit so that
+/// the check vectorises (it reads every label of every call).
+fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)> {
+    let find = |offset: usize, chunk: &[L]| {
+        let bad = chunk.iter().fold(false, |bad, l| bad | l.obstacle().is_none());
+        bad.then(|| {
+            let k = chunk.iter().position(|l| l.obstacle().is_none()).expect("a bad label");
+            (offset + k, chunk[k])
+        })
+    };
+    match labels.as_slice() {
+        Some(l) => l
+            .chunks(4096)
+            .enumerate()
+            .find_map(|(c, chunk)| find(c * 4096, chunk)),
+        None => labels.iter().enumerate().find(|(_, l)| l.obstacle().is_none()).map(|(k, l)| (k, *l)),
+    }
 }
 
 /// Points go through in blocks: first every point's cell is computed (branch-free, so the
@@ -225,6 +244,8 @@ struct Geometry {
     ox32: f32,
     oy32: f32,
     inv32: f32,
+    margin_x: f32,
+    margin_y: f32,
     w: f32,
     h: f32,
     width: u32,
@@ -235,14 +256,13 @@ struct Geometry {
 /// point is inside, whether it is so close to a cell edge, or the grid's edge, that only the
 /// exact f64 division can tell).
 ///
-/// The f32 quotient differs from the exact one by at most about 2^-22 (|x| + |o|) / s cells
-/// (rounding x, o, their difference and the product); the margin is 4 times that, plus 1e-6.
+/// `margin` is [`edge_margin`]: only points whose fast index lands in [-1, n] can be inside,
+/// and for those the f32 error is far below it.
 #[inline(always)]
-fn fast_axis(x: f32, o: f32, inv: f32, n: f32) -> (u32, bool, bool) {
+fn fast_axis(x: f32, o: f32, inv: f32, n: f32, margin: f32) -> (u32, bool, bool) {
     let q = (x - o) * inv;
     let f = q.floor();
     let frac = q - f;
-    let margin = (x.abs() + o.abs()) * (inv * (1.0 / 1_048_576.0)) + 1e-6;
     let near = ((frac < margin) | (frac > 1.0 - margin)) & (f >= -1.0) & (f <= n);
     let inside = (f >= 0.0) & (f < n);
     let clamped = f.max(0.0).min(n - 1.0);
@@ -250,6 +270,15 @@ fn fast_axis(x: f32, o: f32, inv: f32, n: f32) -> (u32, bool, bool) {
     // representable as i32. (A plain `as` cast would not vectorise.)
     let i = unsafe { clamped.to_int_unchecked::<i32>() } as u32;
     (i, inside, near)
+}
+
+/// How close to a cell edge, in cells, the fast f32 index must be re-checked exactly along an
+/// axis of `n` cells from origin `o`. The f32 quotient differs from the exact one by at most
+/// about 2^-22 (|x| + |o|) / s cells (rounding x, o, their difference and the product), and a
+/// point whose fast index is in [-1, n] has |x| <= |o| + (n + 2) s; the margin is 4 times the
+/// error there, plus 1e-6.
+fn edge_margin(o: f64, s: f64, n: usize) -> f32 {
+    ((2.0 * o.abs() + (n as f64 + 2.0) * s) / s / 1_048_576.0 + 1e-6) as f32
 }
 
 /// `floor(d / s)` by exact f64 division, when it lies in `[0, n)`.
@@ -267,8 +296,8 @@ impl Geometry {
     fn locate(&self, b: &mut Block, len: usize, original: impl Fn(usize) -> (f64, f64)) {
         let mut any_near = false;
         for k in 0..len {
-            let (ix, in_x, near_x) = fast_axis(b.x[k], self.ox32, self.inv32, self.w);
-            let (iy, in_y, near_y) = fast_axis(b.y[k], self.oy32, self.inv32, self.h);
+            let (ix, in_x, near_x) = fast_axis(b.x[k], self.ox32, self.inv32, self.w, self.margin_x);
+            let (iy, in_y, near_y) = fast_axis(b.y[k], self.oy32, self.inv32, self.h, self.margin_y);
             let fin = b.finite[k];
             b.cell[k] = if fin & in_x & in_y { iy * self.width + ix } else { self.sentinel };
             let near = fin & (near_x | near_y);
@@ -315,6 +344,8 @@ impl<'g> Frame<'g> {
             ox32: o.x as f32,
             oy32: o.y as f32,
             inv32: (1.0 / s) as f32,
+            margin_x: edge_margin(o.x, s, grid.width()),
+            margin_y: edge_margin(o.y, s, grid.height()),
             w: grid.width() as f32,
             h: grid.height() as f32,
             width: grid.width() as u32,
