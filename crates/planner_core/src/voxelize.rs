@@ -173,6 +173,14 @@ const GROUP: usize = 8;
 fn fill_and_locate<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512bw")
+            && std::arch::is_x86_feature_detected!("avx512vl")
+        {
+            // SAFETY: the CPU was just checked for these AVX-512 subsets.
+            unsafe { fill_and_locate_avx512(geo, b, pc, lc) };
+            return;
+        }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
             // SAFETY: the CPU was just checked for AVX2 and FMA.
@@ -186,6 +194,12 @@ fn fill_and_locate<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn fill_and_locate_avx2<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
+    fill_and_locate_generic(geo, b, pc, lc);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+fn fill_and_locate_avx512<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
     fill_and_locate_generic(geo, b, pc, lc);
 }
 
@@ -305,8 +319,11 @@ impl Geometry {
             any_near |= near;
         }
         if any_near {
-            for k in 0..len {
-                if b.near_edge[k] {
+            // Eight flags at a time: near-edge points are a few per thousand.
+            let words = b.near_edge[..len].chunks(8).enumerate();
+            let near = words.filter(|(_, w)| w.iter().fold(false, |a, &n| a | n));
+            for k in near.flat_map(|(j, w)| (0..w.len()).filter(|&i| w[i]).map(move |i| 8 * j + i)) {
+                {
                     let (x, y) = original(k);
                     let cx = exact_axis(x - self.ox, self.s, self.w);
                     let cy = exact_axis(y - self.oy, self.s, self.h);
