@@ -205,18 +205,12 @@ fn fill_and_locate_avx512<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc:
 
 #[inline(always)]
 fn fill_and_locate_generic<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
-    for (k, (xyz, &label)) in pc.chunks_exact(3).zip(lc).enumerate() {
-        b.load(k, xyz[0], xyz[1], xyz[2], label);
-    }
-    geo.locate(b, lc.len(), |k| (pc[3 * k].to_f64(), pc[3 * k + 1].to_f64()));
+    geo.locate(b, pc, lc);
 }
 
 /// One block of points: the coordinates rounded to f32, then their cells.
 struct Block {
-    x: [f32; BLOCK],
-    y: [f32; BLOCK],
     z: [f32; BLOCK],
-    finite: [bool; BLOCK],
     obstacle: [u8; BLOCK],
     cell: [u32; BLOCK],
     near_edge: [bool; BLOCK],
@@ -227,25 +221,13 @@ struct Block {
 impl Block {
     fn new() -> Box<Self> {
         Box::new(Block {
-            x: [0.0; BLOCK],
-            y: [0.0; BLOCK],
             z: [0.0; BLOCK],
-            finite: [false; BLOCK],
             obstacle: [0; BLOCK],
             cell: [0; BLOCK],
             near_edge: [false; BLOCK],
             nonfinite: 0,
             used: 0,
         })
-    }
-
-    #[inline(always)]
-    fn load<T: Coord, L: Label>(&mut self, k: usize, x: T, y: T, z: T, label: L) {
-        self.x[k] = x.to_f32();
-        self.y[k] = y.to_f32();
-        self.z[k] = z.to_f32();
-        self.finite[k] = x.finite() & y.finite() & z.finite();
-        self.obstacle[k] = label.bit();
     }
 }
 
@@ -307,16 +289,26 @@ impl Geometry {
     /// dropped point; counts the block's used and non-finite points. `original(k)` gives point
     /// k's (x, y) as given, for the exact check near cell edges.
     #[inline(always)]
-    fn locate(&self, b: &mut Block, len: usize, original: impl Fn(usize) -> (f64, f64)) {
+    fn locate<T: Coord, L: Label>(&self, b: &mut Block, pc: &[T], lc: &[L]) {
+        let len = lc.len().min(BLOCK);
+        let pc = &pc[..3 * len];
+        let original = |k: usize| (pc[3 * k].to_f64(), pc[3 * k + 1].to_f64());
         let mut any_near = false;
+        let mut nonfinite = 0;
         for k in 0..len {
-            let (ix, in_x, near_x) = fast_axis(b.x[k], self.ox32, self.inv32, self.w, self.margin_x);
-            let (iy, in_y, near_y) = fast_axis(b.y[k], self.oy32, self.inv32, self.h, self.margin_y);
-            let fin = b.finite[k];
+            let (x, y, z) = (pc[3 * k], pc[3 * k + 1], pc[3 * k + 2]);
+            let (ix, in_x, near_x) =
+                fast_axis(x.to_f32(), self.ox32, self.inv32, self.w, self.margin_x);
+            let (iy, in_y, near_y) =
+                fast_axis(y.to_f32(), self.oy32, self.inv32, self.h, self.margin_y);
+            let fin = x.finite() & y.finite() & z.finite();
             b.cell[k] = if fin & in_x & in_y { iy * self.width + ix } else { self.sentinel };
+            b.z[k] = z.to_f32();
+            b.obstacle[k] = lc[k].bit();
             let near = fin & (near_x | near_y);
             b.near_edge[k] = near;
             any_near |= near;
+            nonfinite += !fin as usize;
         }
         if any_near {
             // Eight flags at a time: near-edge points are a few per thousand.
@@ -334,11 +326,7 @@ impl Geometry {
                 }
             }
         }
-        let (mut nonfinite, mut used) = (0, 0);
-        for k in 0..len {
-            nonfinite += !b.finite[k] as usize;
-            used += (b.cell[k] != self.sentinel) as usize;
-        }
+        let used = b.cell[..len].iter().filter(|&&c| c != self.sentinel).count();
         b.nonfinite = nonfinite;
         b.used = used;
     }
