@@ -17,7 +17,11 @@ fn uniform_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
     let mut flat = Vec::with_capacity(3 * n);
     let mut labels = Vec::with_capacity(n);
     for _ in 0..n {
-        flat.extend([(next() * 120.0) as f32, (next() * 120.0) as f32, next() as f32]);
+        flat.extend([
+            (next() * 120.0) as f32,
+            (next() * 120.0) as f32,
+            next() as f32,
+        ]);
         labels.push((next() < 0.2) as u8);
     }
     (Array2::from_shape_vec((n, 3), flat).unwrap(), labels.into())
@@ -37,9 +41,18 @@ fn camera_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
     let mut labels = Vec::with_capacity(w * h);
     for v in 0..h {
         for u in 0..w {
-            let (a, b) = ((u as f64 - w as f64 / 2.0) / f, (v as f64 - h as f64 / 2.0) / f);
-            let ray: Vec<f64> = (0..3).map(|k| right[k] * a + down[k] * b + fwd[k]).collect();
-            let t = if ray[2] < 0.0 { 1.6 / -ray[2] } else { f64::INFINITY };
+            let (a, b) = (
+                (u as f64 - w as f64 / 2.0) / f,
+                (v as f64 - h as f64 / 2.0) / f,
+            );
+            let ray: Vec<f64> = (0..3)
+                .map(|k| right[k] * a + down[k] * b + fwd[k])
+                .collect();
+            let t = if ray[2] < 0.0 {
+                1.6 / -ray[2]
+            } else {
+                f64::INFINITY
+            };
             let (x, y) = (60.0 + t * ray[0], 60.0 + t * ray[1]);
             if (t * ray[0]).hypot(t * ray[1]) > 40.0 {
                 flat.extend([f32::NAN; 3]);
@@ -51,15 +64,20 @@ fn camera_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
             labels.push(((x * 0.7).sin() * (y * 0.9).cos() > 0.6) as u8);
         }
     }
-    (Array2::from_shape_vec((w * h, 3), flat).unwrap(), labels.into())
+    (
+        Array2::from_shape_vec((w * h, 3), flat).unwrap(),
+        labels.into(),
+    )
 }
 
 fn bench_voxelize(c: &mut Criterion) {
     let mut group = c.benchmark_group("voxelize");
     group.sample_size(30);
     for &n in &[100_000usize, 1_000_000] {
-        for (name, (points, labels)) in [("camera", camera_cloud(n)), ("uniform", uniform_cloud(n))] {
-            let mut grid = OccupancyGrid::new(600, 600, 0.2, [0.0, 0.0], UpdateRule::Latest).unwrap();
+        for (name, (points, labels)) in [("camera", camera_cloud(n)), ("uniform", uniform_cloud(n))]
+        {
+            let mut grid =
+                OccupancyGrid::new(600, 600, 0.2, [0.0, 0.0], UpdateRule::Latest).unwrap();
             group.throughput(Throughput::Elements(points.nrows() as u64));
             group.bench_with_input(BenchmarkId::new(name, n), &n, |b, _| {
                 b.iter(|| voxelize(&mut grid, points.view(), labels.view()).unwrap())

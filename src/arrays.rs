@@ -19,7 +19,9 @@ fn untyped<'a, 'py>(
             .name()
             .map(|n| n.to_string())
             .unwrap_or_else(|_| "?".into());
-        PyTypeError::new_err(format!("{arg}: expected a numpy array {expected}, got {kind}"))
+        PyTypeError::new_err(format!(
+            "{arg}: expected a numpy array {expected}, got {kind}"
+        ))
     })
 }
 
@@ -36,7 +38,12 @@ fn is<T: Element>(arr: &Bound<'_, PyUntypedArray>) -> bool {
     arr.dtype().is_equiv_to(&dtype::<T>(arr.py()))
 }
 
-fn check_ndim(arr: &Bound<'_, PyUntypedArray>, ndim: usize, arg: &str, expected: &str) -> PyResult<()> {
+fn check_ndim(
+    arr: &Bound<'_, PyUntypedArray>,
+    ndim: usize,
+    arg: &str,
+    expected: &str,
+) -> PyResult<()> {
     if arr.ndim() != ndim {
         return Err(PyValueError::new_err(format!(
             "{arg}: expected an array {expected}, got {}",
@@ -65,7 +72,13 @@ impl<'py> Floats2<'py> {
     pub fn extract(obj: &Bound<'py, PyAny>, arg: &str, cols: &[usize]) -> PyResult<Self> {
         let shape = match cols {
             [c] => format!("(N, {c})"),
-            _ => format!("(N, {})", cols.iter().map(|c| c.to_string()).collect::<Vec<_>>().join(" or ")),
+            _ => format!(
+                "(N, {})",
+                cols.iter()
+                    .map(|c| c.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" or ")
+            ),
         };
         let expected = format!("of dtype float32 or float64 and shape {shape}");
         let arr = untyped(obj, arg, &expected)?;

@@ -38,7 +38,9 @@ fn origin_from(obj: &Bound<'_, PyAny>) -> PyResult<[f64; 2]> {
         Some(&[x, y]) => Ok([x, y]),
         _ => Err(PyTypeError::new_err(format!(
             "origin: expected a pair of numbers (x, y) in metres, got {}",
-            obj.repr().map(|r| r.to_string()).unwrap_or_else(|_| "?".into())
+            obj.repr()
+                .map(|r| r.to_string())
+                .unwrap_or_else(|_| "?".into())
         ))),
     }
 }
@@ -89,7 +91,10 @@ impl PyOccupancyGrid {
         let arr = arrays::grid_values(cells, "cells")?;
         let view = arr.as_array();
         let (h, w) = view.dim();
-        let (w, h) = (side(w as i64, "cells width")?, side(h as i64, "cells height")?);
+        let (w, h) = (
+            side(w as i64, "cells width")?,
+            side(h as i64, "cells height")?,
+        );
         let origin = origin.map(origin_from).transpose()?.unwrap_or([0.0, 0.0]);
         let rule = rule_from(update, p_hit, p_miss)?;
         let values: Vec<u8> = view.iter().copied().collect();
@@ -159,7 +164,9 @@ impl PyOccupancyGrid {
     ) -> PyResult<Bound<'py, PyArray2<i64>>> {
         let cells = arrays::cells(cells, "cells")?;
         let value = u8::try_from(value).map_err(|_| {
-            PyValueError::new_err(format!("value: expected 0 (free), 1 (occupied) or 255 (unknown), got {value}"))
+            PyValueError::new_err(format!(
+                "value: expected 0 (free), 1 (occupied) or 255 (unknown), got {value}"
+            ))
         })?;
         let changed = self.inner.set_cells(&cells, value).map_err(to_pyerr)?;
         Ok(pairs_to_array(changed).into_pyarray(py))
@@ -251,7 +258,9 @@ impl PyOccupancyGrid {
         (
             shape(lo).into_pyarray(py),
             shape(hi).into_pyarray(py),
-            Array2::from_shape_vec((h, w), count).expect("h x w").into_pyarray(py),
+            Array2::from_shape_vec((h, w), count)
+                .expect("h x w")
+                .into_pyarray(py),
         )
     }
 

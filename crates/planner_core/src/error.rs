@@ -15,7 +15,11 @@ pub enum Error {
 }
 
 impl Error {
-    pub(crate) fn invalid(arg: &'static str, expected: impl Into<String>, got: impl ToString) -> Self {
+    pub(crate) fn invalid(
+        arg: &'static str,
+        expected: impl Into<String>,
+        got: impl ToString,
+    ) -> Self {
         Error::InvalidArgument {
             arg,
             expected: expected.into(),

@@ -47,7 +47,11 @@ impl UpdateRule {
             return Err(Error::invalid("p_hit", "a probability in (0.5, 1)", p_hit));
         }
         if !(p_miss > 0.0 && p_miss < 0.5) {
-            return Err(Error::invalid("p_miss", "a probability in (0, 0.5)", p_miss));
+            return Err(Error::invalid(
+                "p_miss",
+                "a probability in (0, 0.5)",
+                p_miss,
+            ));
         }
         Ok(UpdateRule::LogOdds {
             hit: (p_hit / (1.0 - p_hit)).ln() as f32,
@@ -102,10 +106,18 @@ pub struct OccupancyGrid {
 
 fn check_geometry(width: usize, height: usize, cell_size: f64, origin: [f64; 2]) -> Result<()> {
     if width == 0 || width > MAX_SIDE {
-        return Err(Error::invalid("width", format!("1 to {MAX_SIDE} cells"), width));
+        return Err(Error::invalid(
+            "width",
+            format!("1 to {MAX_SIDE} cells"),
+            width,
+        ));
     }
     if height == 0 || height > MAX_SIDE {
-        return Err(Error::invalid("height", format!("1 to {MAX_SIDE} cells"), height));
+        return Err(Error::invalid(
+            "height",
+            format!("1 to {MAX_SIDE} cells"),
+            height,
+        ));
     }
     if width * height > MAX_CELLS {
         return Err(Error::invalid(
@@ -115,7 +127,11 @@ fn check_geometry(width: usize, height: usize, cell_size: f64, origin: [f64; 2])
         ));
     }
     if !(cell_size.is_finite() && cell_size > 0.0) {
-        return Err(Error::invalid("cell_size", "a finite number of metres > 0", cell_size));
+        return Err(Error::invalid(
+            "cell_size",
+            "a finite number of metres > 0",
+            cell_size,
+        ));
     }
     if !(origin[0].is_finite() && origin[1].is_finite()) {
         return Err(Error::invalid(

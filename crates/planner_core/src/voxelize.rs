@@ -90,6 +90,47 @@ pub fn voxelize<T: Coord, L: Label>(
     points: ArrayView2<'_, T>,
     labels: ArrayView1<'_, L>,
 ) -> Result<VoxelizeReport> {
+    voxelize_on(Isa::detect(), grid, points, labels)
+}
+
+/// The instruction sets the hot loops are compiled for; the best the CPU has is used.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Isa {
+    Generic,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+impl Isa {
+    fn detect() -> Isa {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx512f")
+                && has!("avx512bw")
+                && has!("avx512vl")
+                && has!("avx2")
+                && has!("fma")
+            {
+                return Isa::Avx512;
+            }
+            if has!("avx2") && has!("fma") {
+                return Isa::Avx2;
+            }
+        }
+        Isa::Generic
+    }
+}
+
+/// [`voxelize`] with the hot loops compiled for `isa`, which the CPU must have.
+pub(crate) fn voxelize_on<T: Coord, L: Label>(
+    isa: Isa,
+    grid: &mut OccupancyGrid,
+    points: ArrayView2<'_, T>,
+    labels: ArrayView1<'_, L>,
+) -> Result<VoxelizeReport> {
     if points.ncols() != 3 {
         return Err(Error::invalid(
             "points",
@@ -118,8 +159,8 @@ pub fn voxelize<T: Coord, L: Label>(
     match (points.as_slice(), labels.as_slice()) {
         (Some(p), Some(l)) => {
             for (pc, lc) in p.chunks(3 * BLOCK).zip(l.chunks(BLOCK)) {
-                fill_and_locate(&geo, &mut block, pc, lc);
-                frame.apply(&block, lc.len());
+                fill_and_locate(isa, &geo, &mut block, pc, lc);
+                frame.apply(isa, &block, lc.len());
             }
         }
         _ => {
@@ -129,14 +170,14 @@ pub fn voxelize<T: Coord, L: Label>(
                 pbuf.extend([row[0], row[1], row[2]]);
                 lbuf.push(label);
                 if lbuf.len() == BLOCK {
-                    fill_and_locate(&geo, &mut block, &pbuf, &lbuf);
-                    frame.apply(&block, BLOCK);
+                    fill_and_locate(isa, &geo, &mut block, &pbuf, &lbuf);
+                    frame.apply(isa, &block, BLOCK);
                     pbuf.clear();
                     lbuf.clear();
                 }
             }
-            fill_and_locate(&geo, &mut block, &pbuf, &lbuf);
-            frame.apply(&block, lbuf.len());
+            fill_and_locate(isa, &geo, &mut block, &pbuf, &lbuf);
+            frame.apply(isa, &block, lbuf.len());
         }
     }
     Ok(frame.finish())
@@ -146,9 +187,14 @@ pub fn voxelize<T: Coord, L: Label>(
 /// the check vectorises (it reads every label of every call).
 fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)> {
     let find = |offset: usize, chunk: &[L]| {
-        let bad = chunk.iter().fold(false, |bad, l| bad | l.obstacle().is_none());
+        let bad = chunk
+            .iter()
+            .fold(false, |bad, l| bad | l.obstacle().is_none());
         bad.then(|| {
-            let k = chunk.iter().position(|l| l.obstacle().is_none()).expect("a bad label");
+            let k = chunk
+                .iter()
+                .position(|l| l.obstacle().is_none())
+                .expect("a bad label");
             (offset + k, chunk[k])
         })
     };
@@ -157,7 +203,11 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
             .chunks(4096)
             .enumerate()
             .find_map(|(c, chunk)| find(c * 4096, chunk)),
-        None => labels.iter().enumerate().find(|(_, l)| l.obstacle().is_none()).map(|(k, l)| (k, *l)),
+        None => labels
+            .iter()
+            .enumerate()
+            .find(|(_, l)| l.obstacle().is_none())
+            .map(|(k, l)| (k, *l)),
     }
 }
 
@@ -168,27 +218,24 @@ const BLOCK: usize = 256;
 /// Points merged at once when they share their run's cell.
 const GROUP: usize = 8;
 
-/// Loads a block from contiguous (N, 3) points and finds its cells, with AVX2 where the CPU has it.
+/// Loads a block from contiguous (N, 3) points and finds its cells, compiled for `isa`.
 #[inline(always)]
-fn fill_and_locate<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512bw")
-            && std::arch::is_x86_feature_detected!("avx512vl")
-        {
-            // SAFETY: the CPU was just checked for these AVX-512 subsets.
-            unsafe { fill_and_locate_avx512(geo, b, pc, lc) };
-            return;
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            // SAFETY: the CPU was just checked for AVX2 and FMA.
-            unsafe { fill_and_locate_avx2(geo, b, pc, lc) };
-            return;
-        }
+fn fill_and_locate<T: Coord, L: Label>(
+    isa: Isa,
+    geo: &Geometry,
+    b: &mut Block,
+    pc: &[T],
+    lc: &[L],
+) {
+    match isa {
+        Isa::Generic => fill_and_locate_generic(geo, b, pc, lc),
+        // SAFETY: `Isa::detect` found these features on this CPU.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => unsafe { fill_and_locate_avx2(geo, b, pc, lc) },
+        // SAFETY: as above.
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => unsafe { fill_and_locate_avx512(geo, b, pc, lc) },
     }
-    fill_and_locate_generic(geo, b, pc, lc);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -302,7 +349,11 @@ impl Geometry {
             let (iy, in_y, near_y) =
                 fast_axis(y.to_f32(), self.oy32, self.inv32, self.h, self.margin_y);
             let fin = x.finite() & y.finite() & z.finite();
-            b.cell[k] = if fin & in_x & in_y { iy * self.width + ix } else { self.sentinel };
+            b.cell[k] = if fin & in_x & in_y {
+                iy * self.width + ix
+            } else {
+                self.sentinel
+            };
             b.z[k] = z.to_f32();
             b.obstacle[k] = lc[k].bit();
             let near = fin & (near_x | near_y);
@@ -314,7 +365,8 @@ impl Geometry {
             // Eight flags at a time: near-edge points are a few per thousand.
             let words = b.near_edge[..len].chunks(8).enumerate();
             let near = words.filter(|(_, w)| w.iter().fold(false, |a, &n| a | n));
-            for k in near.flat_map(|(j, w)| (0..w.len()).filter(|&i| w[i]).map(move |i| 8 * j + i)) {
+            for k in near.flat_map(|(j, w)| (0..w.len()).filter(|&i| w[i]).map(move |i| 8 * j + i))
+            {
                 {
                     let (x, y) = original(k);
                     let cx = exact_axis(x - self.ox, self.s, self.w);
@@ -326,7 +378,10 @@ impl Geometry {
                 }
             }
         }
-        let used = b.cell[..len].iter().filter(|&&c| c != self.sentinel).count();
+        let used = b.cell[..len]
+            .iter()
+            .filter(|&&c| c != self.sentinel)
+            .count();
         b.nonfinite = nonfinite;
         b.used = used;
     }
@@ -364,17 +419,14 @@ impl<'g> Frame<'g> {
     }
 
     /// Adds the first `len` located points of `b` to their cells' evidence and frame flags
-    /// (with AVX2 where the CPU has it).
-    fn apply(&mut self, b: &Block, len: usize) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU was just checked for AVX2.
-                unsafe { self.apply_avx2(b, len) };
-                return;
-            }
+    /// (compiled for `isa`).
+    fn apply(&mut self, isa: Isa, b: &Block, len: usize) {
+        match isa {
+            Isa::Generic => self.apply_generic(b, len),
+            // SAFETY: `Isa::detect` found AVX2 on this CPU (AVX-512 CPUs have it too).
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::Avx512 => unsafe { self.apply_avx2(b, len) },
         }
-        self.apply_generic(b, len);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -407,33 +459,61 @@ impl<'g> Frame<'g> {
         };
         let mut run = (b.cell[0], b.z[0], b.z[0], 0u32, 0u8);
         let mut k = 0;
-        while k < len {
-            // Eight points in the run's cell at once (vectorised); otherwise one by one.
-            if k + GROUP <= len {
-                let cells: &[u32; GROUP] = b.cell[k..k + GROUP].try_into().expect("GROUP cells");
-                let same = cells.iter().fold(true, |a, &c| a & (c == run.0));
-                if same {
-                    let z: &[f32; GROUP] = b.z[k..k + GROUP].try_into().expect("GROUP z");
-                    let ob = b.obstacle[k..k + GROUP].iter().fold(0, |a, &o| a | o);
-                    let lo = z.iter().fold(f32::INFINITY, |a, &v| min(a, v));
-                    let hi = z.iter().fold(f32::NEG_INFINITY, |a, &v| max(a, v));
-                    run = (run.0, min(run.1, lo), max(run.2, hi), run.3 + GROUP as u32, run.4 | 1 | (ob << 1));
-                    k += GROUP;
-                    continue;
+        while k + GROUP <= len {
+            // The next GROUP points: those leading ones in the run's cell are merged at once
+            // (vectorised); the first one in another cell starts the next run.
+            let cells: &[u32; GROUP] = b.cell[k..k + GROUP].try_into().expect("GROUP cells");
+            let z: &[f32; GROUP] = b.z[k..k + GROUP].try_into().expect("GROUP z");
+            let ob: &[u8; GROUP] = b.obstacle[k..k + GROUP].try_into().expect("GROUP labels");
+            let same = (0..GROUP).fold(0u32, |m, j| m | (((cells[j] == run.0) as u32) << j));
+            let n = (!same).trailing_zeros() as usize;
+            if n == 0 {
+                // Cells changing point by point (a scattered cloud): merge one by one.
+                for k in k..k + GROUP {
+                    let (i, z) = (b.cell[k], b.z[k]);
+                    let flag = 1 | (b.obstacle[k] << 1);
+                    if i == run.0 {
+                        run = (i, min(run.1, z), max(run.2, z), run.3 + 1, run.4 | flag);
+                    } else {
+                        commit(run.0, run.1, run.2, run.3, run.4);
+                        run = (i, z, z, 1, flag);
+                    }
                 }
+                k += GROUP;
+                continue;
             }
-            let end = (k + GROUP).min(len);
-            for k in k..end {
-                let (i, z) = (b.cell[k], b.z[k]);
-                let flag = 1 | (b.obstacle[k] << 1);
-                if i == run.0 {
-                    run = (i, min(run.1, z), max(run.2, z), run.3 + 1, run.4 | flag);
-                } else {
-                    commit(run.0, run.1, run.2, run.3, run.4);
-                    run = (i, z, z, 1, flag);
-                }
+            let lo = (0..GROUP).fold(f32::INFINITY, |m, j| {
+                min(m, if j < n { z[j] } else { f32::INFINITY })
+            });
+            let hi = (0..GROUP).fold(f32::NEG_INFINITY, |m, j| {
+                max(m, if j < n { z[j] } else { f32::NEG_INFINITY })
+            });
+            let o = (0..GROUP).fold(0u8, |m, j| m | if j < n { ob[j] } else { 0 });
+            run = (
+                run.0,
+                min(run.1, lo),
+                max(run.2, hi),
+                run.3 + n as u32,
+                run.4 | 1 | (o << 1),
+            );
+            if n == GROUP {
+                k += GROUP;
+            } else {
+                commit(run.0, run.1, run.2, run.3, run.4);
+                let j = k + n;
+                run = (b.cell[j], b.z[j], b.z[j], 1, 1 | (b.obstacle[j] << 1));
+                k = j + 1;
             }
-            k = end;
+        }
+        for k in k..len {
+            let (i, z) = (b.cell[k], b.z[k]);
+            let flag = 1 | (b.obstacle[k] << 1);
+            if i == run.0 {
+                run = (i, min(run.1, z), max(run.2, z), run.3 + 1, run.4 | flag);
+            } else {
+                commit(run.0, run.1, run.2, run.3, run.4);
+                run = (i, z, z, 1, flag);
+            }
         }
         commit(run.0, run.1, run.2, run.3, run.4);
     }
@@ -468,9 +548,15 @@ impl<'g> Frame<'g> {
                     flags[j] = 0;
                 }
                 if any {
-                    for (j, _) in changed_here[..hi - lo].iter().enumerate().filter(|(_, c)| **c) {
+                    for (j, _) in changed_here[..hi - lo]
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, c)| **c)
+                    {
                         let i = lo + j;
-                        report.changed.push([(i % width) as i64, (i / width) as i64]);
+                        report
+                            .changed
+                            .push([(i % width) as i64, (i / width) as i64]);
                     }
                 }
             } else {
@@ -484,7 +570,9 @@ impl<'g> Frame<'g> {
                     let new = grid.fuse(i, f & 2 != 0);
                     if grid.values[i] != new {
                         grid.values[i] = new;
-                        report.changed.push([(i % width) as i64, (i / width) as i64]);
+                        report
+                            .changed
+                            .push([(i % width) as i64, (i / width) as i64]);
                     }
                 }
             }
@@ -574,29 +662,119 @@ mod tests {
         ]
     }
 
+    /// Every instruction-set path this CPU can run.
+    fn isas() -> Vec<Isa> {
+        let mut all = vec![Isa::Generic];
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx2") && has!("fma") {
+                all.push(Isa::Avx2);
+            }
+            if Isa::detect() == Isa::Avx512 {
+                all.push(Isa::Avx512);
+            }
+        }
+        all
+    }
+
+    /// Heights as the grid keeps them: (z_min, z_max, count) per cell, from the reference rule.
+    fn reference_heights(
+        grid: &OccupancyGrid,
+        points: &[[f64; 3]],
+    ) -> Vec<Option<(f32, f32, u32)>> {
+        let mut out: Vec<Option<(f32, f32, u32)>> = vec![None; grid.values().len()];
+        for p in points.iter().filter(|p| p.iter().all(|c| c.is_finite())) {
+            let fx = ((p[0] - grid.origin().x) / grid.cell_size()).floor();
+            let fy = ((p[1] - grid.origin().y) / grid.cell_size()).floor();
+            if fx < 0.0 || fy < 0.0 || fx >= grid.width() as f64 || fy >= grid.height() as f64 {
+                continue;
+            }
+            let z = p[2] as f32;
+            let e = &mut out[fy as usize * grid.width() + fx as usize];
+            *e = Some(match *e {
+                None => (z, z, 1),
+                Some((lo, hi, n)) => (lo.min(z), hi.max(z), n + 1),
+            });
+        }
+        out
+    }
+
     proptest! {
         #[test]
         fn equals_reference(
             frames in prop::collection::vec(
-                prop::collection::vec(((coord(), coord(), coord()), 0u8..2), 0..300), 1..4),
-            ox in -2.0f64..2.0,
+                prop::collection::vec(((coord(), coord(), coord()), 0u8..2), 0..700), 1..4),
+            ox in prop_oneof![Just(0.0f64), Just(-1.0), -2.0f64..2.0],
+            single in any::<bool>(),
         ) {
-            let mut grid = OccupancyGrid::new(50, 40, 0.2, [ox, -1.0], UpdateRule::Latest).unwrap();
-            for frame in frames {
-                let pts: Vec<[f64; 3]> = frame.iter().map(|((x, y, z), _)| [*x, *y, *z]).collect();
+            for isa in isas() {
+                let mut grid = OccupancyGrid::new(50, 40, 0.2, [ox, -1.0], UpdateRule::Latest).unwrap();
+                let mut all_points = Vec::new();
+                for frame in &frames {
+                    let mut pts: Vec<[f64; 3]> = frame.iter().map(|((x, y, z), _)| [*x, *y, *z]).collect();
+                    if single {
+                        // f32 input: the rule applies to the f32 values as given.
+                        for p in &mut pts {
+                            *p = p.map(|c| c as f32 as f64);
+                        }
+                    }
+                    let labels: Vec<u8> = frame.iter().map(|(_, l)| *l).collect();
+                    let before = grid.values().to_vec();
+                    let (want, used, outside, nonfinite) = reference(&grid, &pts, &labels);
+                    let report = if single {
+                        let flat: Vec<f32> = pts.iter().flatten().map(|&c| c as f32).collect();
+                        let p = Array2::from_shape_vec((pts.len(), 3), flat).unwrap();
+                        voxelize_on(isa, &mut grid, p.view(), Array1::from_vec(labels.clone()).view()).unwrap()
+                    } else {
+                        let flat: Vec<f64> = pts.iter().flatten().copied().collect();
+                        let p = Array2::from_shape_vec((pts.len(), 3), flat).unwrap();
+                        voxelize_on(isa, &mut grid, p.view(), Array1::from_vec(labels.clone()).view()).unwrap()
+                    };
+                    prop_assert_eq!(grid.values(), &want[..], "{:?}", isa);
+                    prop_assert_eq!(report.points_used, used);
+                    prop_assert_eq!(report.dropped_outside, outside);
+                    prop_assert_eq!(report.dropped_nonfinite, nonfinite);
+                    let changed: Vec<[i64; 2]> = (0..want.len())
+                        .filter(|&i| before[i] != want[i])
+                        .map(|i| [(i % 50) as i64, (i / 50) as i64])
+                        .collect();
+                    prop_assert_eq!(report.changed, changed, "row-major changed cells");
+                    all_points.extend(pts);
+                }
+                let want = reference_heights(&grid, &all_points);
+                let got: Vec<_> = (0..want.len()).map(|i| grid.height_evidence(i)).collect();
+                prop_assert_eq!(got, want);
+            }
+        }
+
+        #[test]
+        fn log_odds_equals_reference(
+            frames in prop::collection::vec(
+                prop::collection::vec(((0.0f64..4.0, 0.0f64..4.0), 0u8..2), 0..200), 1..8),
+        ) {
+            let rule = UpdateRule::log_odds(0.7, 0.4).unwrap();
+            let mut grid = OccupancyGrid::new(4, 4, 1.0, [0.0, 0.0], rule).unwrap();
+            let (hit, miss) = ((0.7f32 / 0.3).ln(), (0.4f32 / 0.6).ln());
+            let (lo, hi) = ((0.12f32 / 0.88).ln(), (0.97f32 / 0.03).ln());
+            let mut l = [0f32; 16];
+            let mut want = [UNKNOWN; 16];
+            for frame in &frames {
+                let mut seen = [None::<bool>; 16];
+                for ((x, y), lab) in frame {
+                    let i = y.floor() as usize * 4 + x.floor() as usize;
+                    seen[i] = Some(seen[i].unwrap_or(false) | (*lab == 1));
+                }
+                for i in 0..16 {
+                    if let Some(obstacle) = seen[i] {
+                        l[i] = (l[i] + if obstacle { hit } else { miss }).clamp(lo, hi);
+                        want[i] = if l[i] > 0.0 { OCCUPIED } else { FREE };
+                    }
+                }
+                let pts: Vec<[f64; 3]> = frame.iter().map(|((x, y), _)| [*x, *y, 0.0]).collect();
                 let labels: Vec<u8> = frame.iter().map(|(_, l)| *l).collect();
-                let before = grid.values().to_vec();
-                let (want, used, outside, nonfinite) = reference(&grid, &pts, &labels);
-                let report = run(&mut grid, &pts, &labels);
+                run(&mut grid, &pts, &labels);
                 prop_assert_eq!(grid.values(), &want[..]);
-                prop_assert_eq!(report.points_used, used);
-                prop_assert_eq!(report.dropped_outside, outside);
-                prop_assert_eq!(report.dropped_nonfinite, nonfinite);
-                let mut changed: Vec<usize> = (0..want.len()).filter(|&i| before[i] != want[i]).collect();
-                let mut got: Vec<usize> = report.changed.iter().map(|[x, y]| (*y as usize) * 50 + *x as usize).collect();
-                changed.sort();
-                got.sort();
-                prop_assert_eq!(got, changed);
             }
         }
 
