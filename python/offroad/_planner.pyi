@@ -1,9 +1,20 @@
 """Type stubs for the pyo3 extension `offroad._planner` (kept by hand, checked by mypy.stubtest)."""
 
-from typing import Any, Final
+from typing import Any, Final, final
 
 import numpy as np
 import numpy.typing as npt
+
+__all__ = [
+    "__version__",
+    "FREE",
+    "OCCUPIED",
+    "UNKNOWN",
+    "MAX_CELLS",
+    "OccupancyGrid",
+    "VoxelizeReport",
+    "voxelize",
+]
 
 __version__: Final[str]
 FREE: Final[int]
@@ -11,6 +22,7 @@ OCCUPIED: Final[int]
 UNKNOWN: Final[int]
 MAX_CELLS: Final[int]
 
+@final
 class OccupancyGrid:
     """A 2-D occupancy grid over the map: cell values, per-cell height evidence, the rule that
     fuses new observations ('latest' or 'log_odds'), and conversions between metres and cells."""
@@ -49,8 +61,10 @@ class OccupancyGrid:
     @property
     def update(self) -> str: ...
     def to_array(self) -> npt.NDArray[np.uint8]: ...
-    def __getitem__(self, cell: tuple[int, int]) -> int: ...
-    def set_cells(self, cells: npt.ArrayLike, value: int) -> npt.NDArray[np.int64]: ...
+    def __getitem__(self, cell: tuple[int, int], /) -> int: ...
+    def set_cells(
+        self, cells: npt.NDArray[np.integer[Any]], value: int
+    ) -> npt.NDArray[np.int64]: ...
     def world_to_cells(self, points: npt.NDArray[np.floating[Any]]) -> npt.NDArray[np.int64]: ...
     def cells_to_world(self, cells: npt.NDArray[np.integer[Any]]) -> npt.NDArray[np.float64]: ...
     def contains(self, cells: npt.NDArray[np.integer[Any]]) -> npt.NDArray[np.bool_]: ...
@@ -59,6 +73,7 @@ class OccupancyGrid:
     ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.uint32]]: ...
     def clear_height_stats(self) -> None: ...
 
+@final
 class VoxelizeReport:
     """What one `voxelize` call did."""
 
@@ -71,7 +86,8 @@ class VoxelizeReport:
     @property
     def cells_observed(self) -> int: ...
     @property
-    def changed_cells(self) -> npt.NDArray[np.int64]: ...
+    def changed_cells(self) -> npt.NDArray[np.int64]:
+        """Cells whose value changed, (M, 2) int64 (ix, iy), in row-major order (by iy, then ix)."""
 
 def voxelize(
     grid: OccupancyGrid,
