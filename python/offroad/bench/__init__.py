@@ -1,0 +1,1 @@
+"""Benchmarks of offroad's Rust core against plain-numpy baselines (`offroad bench ...`)."""

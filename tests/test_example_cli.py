@@ -1,0 +1,111 @@
+"""The worked example, the numpy baselines of the benchmark, and the `offroad` command line."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from offroad.bench.numpy_baseline import VARIANTS, Geometry
+from offroad.cli import app
+from offroad.example import DEFAULT_POSE, camera_cloud, ground_height
+from offroad.planner import UNKNOWN, OccupancyGrid, voxelize
+
+
+def test_camera_cloud_is_a_seeded_organised_labelled_frame() -> None:
+    points, labels = camera_cloud(seed=3, width=160, height=90)
+    assert points.shape == (160 * 90, 3) and points.dtype == np.float32
+    assert labels.shape == (160 * 90,) and labels.dtype == np.uint8
+    assert set(np.unique(labels)) == {0, 1}
+    nan = np.isnan(points)
+    assert (nan.any(axis=1) == nan.all(axis=1)).all()  # a pixel has a point or none
+    assert 0.05 < nan[:, 0].mean() < 0.6  # sky and beyond 40 m
+    assert not nan[-160:, 0].any()  # the bottom row sees the ground
+    assert 0.02 < labels[~nan[:, 0]].mean() < 0.6  # some rocks and trees, mostly ground
+    x0, y0, _ = DEFAULT_POSE
+    eye = np.array([x0, y0, ground_height(np.array(x0), np.array(y0)) + 1.6])
+    ranges = np.linalg.norm(points[~nan[:, 0]] - eye, axis=1)
+    assert ranges.max() < 45.0  # true range <= 40 m, plus range noise (0.8 m sd at 40 m)
+    again, again_labels = camera_cloud(seed=3, width=160, height=90)
+    np.testing.assert_array_equal(again, points)
+    np.testing.assert_array_equal(again_labels, labels)
+    other, _ = camera_cloud(seed=4, width=160, height=90)
+    assert not np.array_equal(other, points, equal_nan=True)
+
+
+def test_ground_points_lie_on_the_ground() -> None:
+    points, labels = camera_cloud(seed=0, width=64, height=36)
+    ground = (labels == 0) & ~np.isnan(points[:, 0])
+    p = points[ground].astype(np.float64)
+    assert np.abs(p[:, 2] - ground_height(p[:, 0], p[:, 1])).max() < 0.5  # noise grows with range
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_numpy_baselines_equal_voxelize(name: str) -> None:
+    rng = np.random.default_rng(9)
+    n = 20_000
+    points = np.column_stack([rng.uniform(-15, 135, (n, 2)), rng.normal(0, 1, n)])
+    points[rng.random((n, 3)) < 0.02] = np.nan
+    points[rng.random(n) < 0.01, 0] = np.inf
+    points[:1000, :2] = rng.integers(-5, 605, (1000, 2)) * 0.2  # on cell edges
+    for dtype in (np.float32, np.float64):
+        pts = points.astype(dtype)
+        grid = OccupancyGrid()
+        geo = Geometry(600, 600, 0.2, 0.0, 0.0)
+        values = np.full(600 * 600, UNKNOWN, np.uint8)
+        for labels in (rng.random(n) < 0.3, rng.random(n) < 0.5):
+            labels = labels.astype(np.uint8)
+            report = voxelize(grid, pts, labels)
+            got = VARIANTS[name](values, pts, labels, geo)
+            np.testing.assert_array_equal(got.values, grid.to_array().ravel())
+            np.testing.assert_array_equal(got.changed, report.changed_cells)
+            assert (got.points_used, got.dropped_outside, got.dropped_nonfinite) == (
+                report.points_used,
+                report.dropped_outside,
+                report.dropped_nonfinite,
+            )
+            assert got.cells_observed == report.cells_observed
+            values = got.values
+
+
+def test_cli_example_writes_the_png(tmp_path: Path) -> None:
+    result = CliRunner().invoke(app, ["example", "--out", str(tmp_path / "ex"), "--seed", "1"])
+    assert result.exit_code == 0, result.output
+    assert "points_used" in result.output and "changed_cells" in result.output
+    png = tmp_path / "ex" / "grid.png"
+    assert str(png) in result.output.replace("\n", "")
+    image = cv2.imread(str(png))
+    assert image.shape == (600, 600, 3)
+    greys = {tuple(c) for c in np.unique(image.reshape(-1, 3), axis=0) if c[0] == c[1] == c[2]}
+    assert {(128,) * 3, (235,) * 3, (25,) * 3} <= greys  # unknown, free, occupied
+    red = (image[:, :, 2] > 200) & (image[:, :, 0] < 80)
+    assert red.any()  # the camera
+    ys, xs = np.nonzero(red)
+    assert abs(xs.mean() - DEFAULT_POSE[0] / 0.2) < 8 and abs(ys.mean() - (600 - 40 / 0.2)) < 12
+
+
+def test_cli_bench_voxelize_prints_one_table() -> None:
+    args = ["bench", "voxelize", "--points", "3000", "--repeats", "2", "--cloud", "both"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    for word in ("camera", "uniform", "numpy/offroad", "height", "truncate"):
+        assert word in result.output
+
+
+def test_cli_rejects_bad_options() -> None:
+    result = CliRunner().invoke(app, ["bench", "voxelize", "--cloud", "sky"])
+    assert result.exit_code != 0
+    result = CliRunner().invoke(app, ["bench", "voxelize", "--points", "0"])
+    assert result.exit_code != 0
+
+
+def test_python_dash_m_offroad() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "offroad", "--help"], capture_output=True, text=True, check=True
+    )
+    assert "example" in out.stdout and "bench" in out.stdout
