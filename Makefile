@@ -1,0 +1,43 @@
+# offroad: build, demo, tests and benchmarks. `make test` is what CI runs (.ci/run).
+SHELL := /bin/bash
+.SHELLFLAGS := -eu -o pipefail -c
+
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.dev-requirements.stamp
+
+# cargo builds pyo3 for the venv's interpreter: the same one maturin uses (so the two do not
+# keep rebuilding pyo3 for different interpreters) and not whatever `python3` cargo would find.
+export PYO3_PYTHON := $(CURDIR)/$(VENV)/bin/python
+# Rust test binaries that link libpython must load the one that interpreter belongs to; pyenv's
+# lives outside the loader's search path (and a system libpython3.11 may shadow it).
+PY_LIBDIR = $(shell $(PY) -c 'import sysconfig; print(sysconfig.get_config_var("LIBDIR") or "")')
+WITH_LIBPYTHON = LD_LIBRARY_PATH="$(PY_LIBDIR)$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}"
+
+.PHONY: setup demo test bench
+
+$(PY):
+	python3 -m venv $(VENV)
+
+# Reinstall the pinned dev requirements only when the file changed (or the venv is new).
+$(STAMP): requirements/dev.txt | $(PY)
+	$(PY) -m pip install -q -r requirements/dev.txt
+	touch $@
+
+setup: $(STAMP)
+	VIRTUAL_ENV=$(CURDIR)/$(VENV) $(VENV)/bin/maturin develop --release -q
+
+demo: setup
+	$(VENV)/bin/offroad example --out out/example
+
+test: setup
+	cargo fmt --all -- --check
+	$(WITH_LIBPYTHON) cargo clippy --workspace --all-targets -- -D warnings
+	$(WITH_LIBPYTHON) cargo test --workspace
+	$(VENV)/bin/ruff check python tests
+	$(PY) -m mypy.stubtest offroad._planner
+	$(VENV)/bin/pytest -q
+
+bench: setup
+	$(WITH_LIBPYTHON) cargo bench
+	$(VENV)/bin/offroad bench voxelize
