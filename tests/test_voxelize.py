@@ -174,12 +174,13 @@ def test_empty_cloud(dtype: type, labels_dtype: type) -> None:
     "view",
     [
         lambda wide: wide[:, ::2],  # every other column of an (N, 6) array
-        lambda wide: wide[::3, :3],  # every third row
+        lambda wide: wide[::3, :3],  # every third row of the first three columns
+        lambda wide: np.ascontiguousarray(wide[:, :3])[::3],  # every third row of (N, 3)
         lambda wide: np.asfortranarray(wide[:, :3]),
         lambda wide: wide[::-1, 1:4],  # negative stride
         lambda wide: wide[:, ::-2],  # negative column stride (z, y, x reversed order)
     ],
-    ids=["cols", "rows", "fortran", "reversed-rows", "reversed-cols"],
+    ids=["cols", "rows", "rows-of-n3", "fortran", "reversed-rows", "reversed-cols"],
 )
 def test_non_contiguous_views(dtype: type, view) -> None:  # noqa: ANN001
     rng = np.random.default_rng(5)
