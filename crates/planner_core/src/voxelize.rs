@@ -214,7 +214,7 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
 /// Points go through in blocks: first every point's cell is computed (branch-free, so the
 /// compiler vectorises it), then the block's cells are updated. Dropped points are sent to the
 /// grid's sentinel cell instead of branching.
-const BLOCK: usize = 256;
+const BLOCK: usize = 1024;
 /// Points merged at once when they share their run's cell.
 const GROUP: usize = 8;
 
