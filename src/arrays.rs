@@ -31,7 +31,12 @@ fn describe(arr: &Bound<'_, PyUntypedArray>) -> String {
         .str()
         .map(|s| s.to_string())
         .unwrap_or_else(|_| "?".into());
-    format!("dtype {dt} and shape {:?}", arr.shape())
+    let dims: Vec<String> = arr.shape().iter().map(|d| d.to_string()).collect();
+    let shape = match dims.len() {
+        1 => format!("({},)", dims[0]),
+        _ => format!("({})", dims.join(", ")),
+    };
+    format!("dtype {dt} and shape {shape}")
 }
 
 fn is<T: Element>(arr: &Bound<'_, PyUntypedArray>) -> bool {

@@ -189,7 +189,7 @@ impl PyOccupancyGrid {
                     let (x, y) = (row[0] as f64, row[1] as f64);
                     out.push(self.inner.world_to_cell(x, y).ok_or_else(|| {
                         PyValueError::new_err(format!(
-                            "points: row {k} ({x}, {y}) has no cell (not finite, or too far out)"
+                            "points: row {k} ({x:e}, {y:e}) has no cell (not finite, or too far out)"
                         ))
                     })?);
                 }
@@ -294,7 +294,7 @@ pub struct PyVoxelizeReport {
     dropped_nonfinite: usize,
     #[pyo3(get)]
     cells_observed: usize,
-    /// Cells whose value changed, (M, 2) int64 (ix, iy), in the order points first reached them.
+    /// Cells whose value changed, (M, 2) int64 (ix, iy), in row-major order (by iy, then ix).
     #[pyo3(get)]
     changed_cells: Py<PyArray2<i64>>,
 }

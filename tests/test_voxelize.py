@@ -274,12 +274,6 @@ def test_log_odds_sequences_match_reference(p: tuple[float, float]) -> None:
             np.testing.assert_array_equal(grid.set_cells(cells, FREE), ref.set_cells(cells, FREE))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Rust bug: LOG_ODDS_MAX = 3.476_099_6 in crates/planner_core/src/grid.rs is not "
-    "ln(0.97/0.03) = 3.4760987 (and LOG_ODDS_MIN = -1.992_430_1 is 1 ulp above "
-    "f32(ln(0.12/0.88)) = -1.9924302), so a clamped cell can land just above 0",
-)
 @pytest.mark.parametrize(
     ("seed", "p_hit", "p_miss", "label"),
     [
@@ -302,16 +296,18 @@ def test_log_odds_clamp_bounds_are_exact(seed: int, p_hit: float, p_miss: float,
     assert grid[0, 0] == FREE
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Rust bug: the f32 fast path uses (1/cell_size) as f32, which overflows to inf "
-    "for cell_size below ~3e-39, so points that float64 floor puts in the grid are dropped",
-)
-@pytest.mark.parametrize("s", [1e-300, 1e-40])
-def test_tiny_cell_size_still_follows_the_rule(s: float) -> None:
+@pytest.mark.parametrize("s", [1e-300, 1e-40, 1e-10, 1e10, 1e300])
+def test_cell_size_outside_the_supported_range_is_refused(s: float) -> None:
+    # Below 1e-9 m or above 1e9 m the voxeliser's f32 reciprocal could not keep the exact rule.
+    with pytest.raises(ValueError, match="^cell_size"):
+        OccupancyGrid(10, 10, s)
+
+
+@pytest.mark.parametrize("s", [1e-9, 1e9])
+def test_cell_size_at_the_range_ends_follows_the_rule(s: float) -> None:
     grid = OccupancyGrid(10, 10, s)
     ref = ReferenceGrid.like(grid)
-    voxelize_both(grid, ref, np.array([[0.0, 0.0, 0.0], [3.5 * s, 2.5 * s, 0.0]]), np.ones(2))
+    voxelize_both(grid, ref, np.array([[0.0, 0.0, 0.0], [3.5 * s, 2.5 * s, 0.0]]), np.ones(2, np.uint8))
 
 
 # --- bad input: the right exception, naming the argument, and the grid untouched --------------

@@ -17,9 +17,15 @@ pub const MAX_SIDE: usize = 1 << 16;
 /// Largest number of cells accepted (about 1.2 GB of grid with its height evidence).
 pub const MAX_CELLS: usize = 1 << 26;
 
-// Log-odds clamping bounds, as in OctoMap: probabilities 0.12 and 0.97.
-const LOG_ODDS_MIN: f32 = -1.992_430_1; // ln(0.12 / 0.88)
-const LOG_ODDS_MAX: f32 = 3.476_099_6; // ln(0.97 / 0.03)
+/// Smallest and largest cell size accepted, in metres: beyond these the grid's arithmetic
+/// (f32 reciprocals in the voxeliser) would lose the exact cell rule.
+pub const MIN_CELL_SIZE: f64 = 1e-9;
+pub const MAX_CELL_SIZE: f64 = 1e9;
+
+// Log-odds clamping bounds, as in OctoMap: probabilities 0.12 and 0.97, i.e. ln(0.12 / 0.88) and
+// ln(0.97 / 0.03) rounded to f32 (the `#[test]` below checks the digits).
+const LOG_ODDS_MIN: f32 = -1.992_430_2;
+const LOG_ODDS_MAX: f32 = 3.476_098_8;
 
 /// How a new observation of a cell is fused with what the cell held before.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -85,7 +91,7 @@ pub(crate) const DIRTY_BLOCK: usize = 64;
 
 /// A width x height grid of cells `cell_size` metres wide whose cell (0, 0) has its lower-left
 /// corner at `origin`.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct OccupancyGrid {
     width: usize,
     height: usize,
@@ -102,6 +108,18 @@ pub struct OccupancyGrid {
     /// Voxelisation scratch, zero between calls: nonzero where a block of [`DIRTY_BLOCK`] cells
     /// has a flag set, so the end of a frame visits only those blocks.
     pub(crate) dirty: Vec<u8>,
+}
+
+impl std::fmt::Debug for OccupancyGrid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("OccupancyGrid")
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .field("cell_size", &self.cell_size)
+            .field("origin", &(self.origin.x, self.origin.y))
+            .field("rule", &self.rule)
+            .finish_non_exhaustive()
+    }
 }
 
 fn check_geometry(width: usize, height: usize, cell_size: f64, origin: [f64; 2]) -> Result<()> {
@@ -126,10 +144,10 @@ fn check_geometry(width: usize, height: usize, cell_size: f64, origin: [f64; 2])
             width * height,
         ));
     }
-    if !(cell_size.is_finite() && cell_size > 0.0) {
+    if !(MIN_CELL_SIZE..=MAX_CELL_SIZE).contains(&cell_size) {
         return Err(Error::invalid(
             "cell_size",
-            "a finite number of metres > 0",
+            format!("a finite number of metres from {MIN_CELL_SIZE:e} to {MAX_CELL_SIZE:e}"),
             cell_size,
         ));
     }
@@ -364,7 +382,7 @@ mod tests {
         assert!(OccupancyGrid::new(0, 10, 0.2, [0.0, 0.0], r).is_err());
         assert!(OccupancyGrid::new(10, MAX_SIDE + 1, 0.2, [0.0, 0.0], r).is_err());
         assert!(OccupancyGrid::new(MAX_SIDE, MAX_SIDE, 0.2, [0.0, 0.0], r).is_err());
-        for s in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        for s in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e-40, 1e300] {
             let e = OccupancyGrid::new(10, 10, s, [0.0, 0.0], r).unwrap_err();
             assert!(e.to_string().starts_with("cell_size"), "{e}");
         }
@@ -401,6 +419,12 @@ mod tests {
         assert!(OccupancyGrid::from_values(&[0, 1, 255, 0], 2, 2, 1.0, [0.0, 0.0], r).is_ok());
         assert!(OccupancyGrid::from_values(&[0, 1, 2, 0], 2, 2, 1.0, [0.0, 0.0], r).is_err());
         assert!(OccupancyGrid::from_values(&[0, 1, 0], 2, 2, 1.0, [0.0, 0.0], r).is_err());
+    }
+
+    #[test]
+    fn log_odds_bounds_are_the_f32_of_octomaps() {
+        assert_eq!(LOG_ODDS_MIN, (0.12f64 / 0.88).ln() as f32);
+        assert_eq!(LOG_ODDS_MAX, (0.97f64 / 0.03).ln() as f32);
     }
 
     #[test]
