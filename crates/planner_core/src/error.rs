@@ -2,6 +2,36 @@
 
 use thiserror::Error;
 
+/// Why a planner found no path (a normal outcome, not a bug).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NoPathReason {
+    /// No chain of traversable moves joins the start to the goal.
+    Unreachable,
+    /// The start cell is occupied (it became so through an update).
+    StartOccupied,
+    /// The goal cell is occupied (it became so through an update).
+    GoalOccupied,
+}
+
+impl NoPathReason {
+    /// A short stable name: `"unreachable"`, `"start_occupied"` or `"goal_occupied"`.
+    pub fn code(self) -> &'static str {
+        match self {
+            NoPathReason::Unreachable => "unreachable",
+            NoPathReason::StartOccupied => "start_occupied",
+            NoPathReason::GoalOccupied => "goal_occupied",
+        }
+    }
+
+    fn explain(self) -> &'static str {
+        match self {
+            NoPathReason::Unreachable => "the goal cannot be reached through traversable cells",
+            NoPathReason::StartOccupied => "the start cell is occupied",
+            NoPathReason::GoalOccupied => "the goal cell is occupied",
+        }
+    }
+}
+
 /// Errors returned by the planning core.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum Error {
@@ -12,6 +42,17 @@ pub enum Error {
         expected: String,
         got: String,
     },
+    /// A planner found no path from `start` to `goal` (cells as (ix, iy)).
+    #[error("no path from ({}, {}) to ({}, {}): {}", start[0], start[1], goal[0], goal[1], reason.explain())]
+    NoPath {
+        start: [i64; 2],
+        goal: [i64; 2],
+        reason: NoPathReason,
+    },
+    /// A check of the core's own invariants failed: a bug, reported instead of looping or
+    /// returning a wrong answer.
+    #[error("internal error: {0}")]
+    Internal(String),
 }
 
 impl Error {

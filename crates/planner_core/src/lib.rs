@@ -2,16 +2,19 @@
 //!
 //! - [`grid`]: the occupancy grid (cell values, per-cell height evidence, metre <-> cell maps).
 //! - [`voxelize`]: a labelled point cloud into grid updates, reporting the cells that changed.
+//! - [`dstar`]: the incremental D* Lite global planner on the grid's cells.
 //!
 //! Conventions (shared with the Python package): metres, map frame x east / y north; cell
 //! `ix = floor((x - origin_x) / cell_size)`, `iy = floor((y - origin_y) / cell_size)`, stored
 //! row-major as `[iy * width + ix]`. Every fallible call returns [`Error`]; nothing here panics
 //! on any input.
 
+pub mod dstar;
 pub mod error;
 pub mod grid;
 pub mod voxelize;
 
-pub use error::{Error, Result};
+pub use dstar::{DStarLite, DStarOptions, Plan, SearchStats};
+pub use error::{Error, NoPathReason, Result};
 pub use grid::{OccupancyGrid, UpdateRule, FREE, OCCUPIED, UNKNOWN};
 pub use voxelize::{voxelize, Coord, Label, VoxelizeReport};
