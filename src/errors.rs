@@ -3,13 +3,49 @@
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyException, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
+
+create_exception!(
+    offroad._planner,
+    PlannerError,
+    PyException,
+    "Base class of the outcomes a planner reports as exceptions (bad arguments are ValueError or \
+     TypeError instead)."
+);
+create_exception!(
+    offroad._planner,
+    NoPathError,
+    PlannerError,
+    "The planner found no path: a normal outcome, not a bug. `reason` is 'unreachable', \
+     'start_occupied' or 'goal_occupied'; `start` and `goal` are the cells (ix, iy)."
+);
 
 /// Maps a core error to a Python exception.
 pub fn to_pyerr(err: planner_core::Error) -> PyErr {
     match err {
         planner_core::Error::InvalidArgument { .. } => PyValueError::new_err(err.to_string()),
+        planner_core::Error::NoPath {
+            start,
+            goal,
+            reason,
+        } => Python::attach(|py| {
+            let e = NoPathError::new_err(err.to_string());
+            let value = e.value(py);
+            let attrs = [
+                value.setattr("reason", reason.code()),
+                value.setattr("start", (start[0], start[1])),
+                value.setattr("goal", (goal[0], goal[1])),
+            ];
+            match attrs.into_iter().find_map(|r| r.err()) {
+                Some(failed) => failed,
+                None => e,
+            }
+        }),
+        planner_core::Error::Internal(_) => PyRuntimeError::new_err(format!(
+            "{err} in the offroad planner core (please report it)"
+        )),
     }
 }
 

@@ -45,7 +45,7 @@ fn origin_from(obj: &Bound<'_, PyAny>) -> PyResult<[f64; 2]> {
     }
 }
 
-fn pairs_to_array(pairs: Vec<[i64; 2]>) -> Array2<i64> {
+pub(crate) fn pairs_to_array(pairs: Vec<[i64; 2]>) -> Array2<i64> {
     let m = pairs.len();
     Array2::from_shape_vec((m, 2), pairs.into_flattened()).expect("m x 2 elements")
 }

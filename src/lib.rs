@@ -4,6 +4,7 @@
 use pyo3::prelude::*;
 
 mod arrays;
+mod dstar;
 mod errors;
 mod grid;
 
@@ -17,5 +18,10 @@ fn _planner(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<grid::PyOccupancyGrid>()?;
     m.add_class::<grid::PyVoxelizeReport>()?;
     m.add_function(wrap_pyfunction!(grid::voxelize, m)?)?;
+    m.add_class::<dstar::PyDStarLite>()?;
+    m.add_class::<dstar::PyPlan>()?;
+    m.add_class::<dstar::PySearchStats>()?;
+    m.add("PlannerError", m.py().get_type::<errors::PlannerError>())?;
+    m.add("NoPathError", m.py().get_type::<errors::NoPathError>())?;
     Ok(())
 }

@@ -1,0 +1,263 @@
+//! Python classes `DStarLite`, `Plan` and `SearchStats`: the incremental global planner.
+
+use numpy::{IntoPyArray, PyArray2};
+use planner_core::{DStarLite, DStarOptions, OccupancyGrid};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyInt, PyString, PyTuple};
+
+use crate::arrays;
+use crate::errors::{run_detached, to_pyerr};
+use crate::grid::{pairs_to_array, PyOccupancyGrid};
+
+fn repr(obj: &Bound<'_, PyAny>) -> String {
+    obj.repr()
+        .map(|r| r.to_string())
+        .unwrap_or_else(|_| "?".into())
+}
+
+/// A cell (ix, iy) given as any pair of integers (a tuple, a list, a numpy row such as
+/// `path[10]`): TypeError for anything else, ValueError for an integer beyond 64 bits.
+fn cell_arg(obj: &Bound<'_, PyAny>, arg: &str) -> PyResult<[i64; 2]> {
+    let wrong = || {
+        PyTypeError::new_err(format!(
+            "{arg}: expected a cell (ix, iy) of two integers, got {}",
+            repr(obj)
+        ))
+    };
+    if obj.is_instance_of::<PyString>() || obj.is_instance_of::<PyBytes>() {
+        return Err(wrong());
+    }
+    let items: Vec<Bound<'_, PyAny>> = obj
+        .try_iter()
+        .map_err(|_| wrong())?
+        .take(3)
+        .collect::<PyResult<_>>()
+        .map_err(|_| wrong())?;
+    if items.len() != 2 {
+        return Err(wrong());
+    }
+    let mut cell = [0i64; 2];
+    for (c, item) in cell.iter_mut().zip(&items) {
+        *c = match item.extract::<i64>() {
+            Ok(v) => v,
+            Err(_) if item.is_instance_of::<PyInt>() => {
+                return Err(PyValueError::new_err(format!(
+                    "{arg}: expected a cell inside the grid, got {}",
+                    repr(obj)
+                )))
+            }
+            Err(_) => return Err(wrong()),
+        };
+    }
+    Ok(cell)
+}
+
+/// Work done by D* Lite searches: vertices expanded and queue operations (insertions, removals
+/// of the top or of another entry, keys changed in place).
+#[pyclass(name = "SearchStats", module = "offroad._planner", frozen, eq)]
+#[derive(Clone, Copy, PartialEq)]
+pub struct PySearchStats {
+    #[pyo3(get)]
+    expanded: u64,
+    #[pyo3(get)]
+    queue_pushes: u64,
+    #[pyo3(get)]
+    queue_pops: u64,
+    #[pyo3(get)]
+    queue_updates: u64,
+}
+
+impl From<planner_core::SearchStats> for PySearchStats {
+    fn from(s: planner_core::SearchStats) -> Self {
+        PySearchStats {
+            expanded: s.expanded,
+            queue_pushes: s.queue_pushes,
+            queue_pops: s.queue_pops,
+            queue_updates: s.queue_updates,
+        }
+    }
+}
+
+#[pymethods]
+impl PySearchStats {
+    fn __repr__(&self) -> String {
+        format!(
+            "SearchStats(expanded={}, queue_pushes={}, queue_pops={}, queue_updates={})",
+            self.expanded, self.queue_pushes, self.queue_pops, self.queue_updates
+        )
+    }
+}
+
+/// A planned path: `cells` (K, 2) int64 (ix, iy) from the start to the goal, its `cost` in
+/// metres, and the `stats` of the search that made it. Unpacks as `cells, cost = plan`.
+#[pyclass(name = "Plan", module = "offroad._planner", frozen)]
+pub struct PyPlan {
+    #[pyo3(get)]
+    cells: Py<PyArray2<i64>>,
+    #[pyo3(get)]
+    cost: f64,
+    #[pyo3(get)]
+    stats: PySearchStats,
+}
+
+#[pymethods]
+impl PyPlan {
+    /// Vertices the search expanded (`stats.expanded`).
+    #[getter]
+    fn expanded(&self) -> u64 {
+        self.stats.expanded
+    }
+
+    fn __iter__<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let pair = PyTuple::new(
+            py,
+            [
+                self.cells.clone_ref(py).into_any(),
+                self.cost.into_pyobject(py)?.into_any().unbind(),
+            ],
+        )?;
+        Ok(pair.try_iter()?.into_any())
+    }
+
+    fn __repr__(&self, py: Python<'_>) -> String {
+        format!(
+            "Plan(cells=<{} cells>, cost={}, expanded={})",
+            self.cells.bind(py).len().unwrap_or(0),
+            self.cost,
+            self.stats.expanded
+        )
+    }
+}
+
+/// Incremental D* Lite from `start` to `goal` (cells (ix, iy)) over `grid`'s cells.
+///
+/// The planner keeps its own copy of the cells, taken now; `update(cells)` re-reads the listed
+/// cells from the same grid (e.g. a `voxelize` report's `changed_cells`), `move_start(cell)`
+/// moves the robot, and the next `plan()` repairs the previous search. `set_goal(cell)` starts a
+/// new search. 8-connected moves cost `cell_size` straight and `sqrt(2) * cell_size`
+/// diagonally, times `unknown_cost` (>= 1) when entering an UNKNOWN cell; OCCUPIED cells cannot
+/// be entered; a diagonal move may not pass an OCCUPIED side cell unless
+/// `allow_corner_cutting`. The heuristic is the Euclidean distance.
+#[pyclass(name = "DStarLite", module = "offroad._planner")]
+pub struct PyDStarLite {
+    grid: Py<PyOccupancyGrid>,
+    inner: DStarLite,
+}
+
+fn grid_ref<'py>(grid: &Bound<'py, PyOccupancyGrid>) -> PyResult<PyRef<'py, PyOccupancyGrid>> {
+    grid.try_borrow().map_err(|_| {
+        PyValueError::new_err("grid: is in use by another call (e.g. from another thread)")
+    })
+}
+
+#[pymethods]
+impl PyDStarLite {
+    #[new]
+    #[pyo3(signature = (grid, start, goal, *, unknown_cost=1.0, allow_corner_cutting=false))]
+    fn new(
+        py: Python<'_>,
+        grid: &Bound<'_, PyOccupancyGrid>,
+        start: &Bound<'_, PyAny>,
+        goal: &Bound<'_, PyAny>,
+        unknown_cost: f64,
+        allow_corner_cutting: bool,
+    ) -> PyResult<Self> {
+        let (start, goal) = (cell_arg(start, "start")?, cell_arg(goal, "goal")?);
+        let options = DStarOptions {
+            unknown_cost,
+            allow_corner_cutting,
+        };
+        let g = grid_ref(grid)?;
+        let g: &OccupancyGrid = &g.inner;
+        let inner = run_detached(py, || DStarLite::new(g, start, goal, options))?;
+        Ok(PyDStarLite {
+            grid: grid.clone().unbind(),
+            inner,
+        })
+    }
+
+    /// Repairs (the first time: computes) the search and returns the `Plan` from the start to
+    /// the goal, with the GIL released. NoPathError (with a `reason`) when there is none.
+    fn plan(&mut self, py: Python<'_>) -> PyResult<PyPlan> {
+        let inner = &mut self.inner;
+        let plan = run_detached(py, || inner.plan())?;
+        Ok(PyPlan {
+            cells: pairs_to_array(plan.cells).into_pyarray(py).unbind(),
+            cost: plan.cost,
+            stats: plan.stats.into(),
+        })
+    }
+
+    /// Re-reads `cells` ((M, 2) integer (ix, iy), e.g. `voxelize(...).changed_cells`) from the
+    /// grid and updates the search. Every cell is checked first: on error nothing changes.
+    /// Returns how many of them changed class (free, unknown or occupied) for the planner.
+    fn update(&mut self, py: Python<'_>, cells: &Bound<'_, PyAny>) -> PyResult<usize> {
+        let cells = arrays::cells(cells, "cells")?;
+        let grid = self.grid.bind(py);
+        let g = grid_ref(grid)?;
+        let g: &OccupancyGrid = &g.inner;
+        let inner = &mut self.inner;
+        run_detached(py, || inner.update(g, &cells))
+    }
+
+    /// Moves the robot to `cell` (ix, iy), inside the grid and not occupied for the planner.
+    fn move_start(&mut self, cell: &Bound<'_, PyAny>) -> PyResult<()> {
+        let cell = cell_arg(cell, "cell")?;
+        self.inner.move_start(cell).map_err(to_pyerr)
+    }
+
+    /// Sets a new goal `cell` (ix, iy), inside the grid and not occupied for the planner, and
+    /// starts a new search.
+    fn set_goal(&mut self, cell: &Bound<'_, PyAny>) -> PyResult<()> {
+        let cell = cell_arg(cell, "cell")?;
+        self.inner.set_goal(cell).map_err(to_pyerr)
+    }
+
+    #[getter]
+    fn start(&self) -> (i64, i64) {
+        let [x, y] = self.inner.start();
+        (x, y)
+    }
+    #[getter]
+    fn goal(&self) -> (i64, i64) {
+        let [x, y] = self.inner.goal();
+        (x, y)
+    }
+    /// The grid that `update` reads.
+    #[getter]
+    fn grid(&self, py: Python<'_>) -> Py<PyOccupancyGrid> {
+        self.grid.clone_ref(py)
+    }
+    #[getter]
+    fn unknown_cost(&self) -> f64 {
+        self.inner.options().unknown_cost
+    }
+    #[getter]
+    fn allow_corner_cutting(&self) -> bool {
+        self.inner.options().allow_corner_cutting
+    }
+    /// The work of the last `plan()`, counted from the end of the one before it (so the queue
+    /// operations of `update` and of the start's moves count toward the repair they prepare).
+    #[getter]
+    fn stats(&self) -> PySearchStats {
+        self.inner.stats().into()
+    }
+    /// All the work since the planner was made.
+    #[getter]
+    fn total_stats(&self) -> PySearchStats {
+        self.inner.total_stats().into()
+    }
+
+    fn __repr__(&self) -> String {
+        let ([sx, sy], [gx, gy]) = (self.inner.start(), self.inner.goal());
+        let o = self.inner.options();
+        format!(
+            "DStarLite(<{} x {} grid>, start=({sx}, {sy}), goal=({gx}, {gy}), unknown_cost={}, allow_corner_cutting={})",
+            self.inner.width(),
+            self.inner.height(),
+            o.unknown_cost,
+            if o.allow_corner_cutting { "True" } else { "False" }
+        )
+    }
+}
