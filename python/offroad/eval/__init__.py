@@ -1,0 +1,1 @@
+"""Evaluations on real data: benchmarks, datasets and metrics."""
