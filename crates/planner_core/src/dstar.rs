@@ -236,17 +236,12 @@ impl DStarLite {
             mark: SearchStats::default(),
             last_stats: SearchStats::default(),
         };
-        for iy in 0..height {
-            for ix in 0..width {
-                let p = (iy + 1) * pw + ix + 1;
-                planner.moves[p] = planner.allowed_moves(p);
-            }
-        }
+        planner.all_moves();
         let start = planner.traversable(start, "start")?;
         let goal = planner.traversable(goal, "goal")?;
         planner.set_start_index(start);
         planner.goal = goal;
-        planner.reset();
+        planner.start_search();
         Ok(planner)
     }
 
@@ -438,6 +433,11 @@ impl DStarLite {
     fn reset(&mut self) {
         self.node.fill(UNSEEN);
         self.queue.clear();
+        self.start_search();
+    }
+
+    /// Starts a search on cleared `node` and queue.
+    fn start_search(&mut self) {
         self.km = 0.0;
         self.keys_fresh = true;
         self.last = self.start;
@@ -512,6 +512,35 @@ impl DStarLite {
             }
         }
         best
+    }
+
+    /// `moves` of every cell, a row at a time (the same as `allowed_moves` of each, in a form
+    /// that compiles to vector instructions: most of the planner's construction).
+    fn all_moves(&mut self) {
+        let pw = self.pw;
+        let open: Vec<u8> = self.class.iter().map(|&c| (c != CLASS_BLOCKED) as u8).collect();
+        let cut = self.options.allow_corner_cutting as u8;
+        let w = self.width;
+        for y in 1..=self.height {
+            // Rows below, at and above y, each as 3 slices of w cells: x - 1, x, x + 1.
+            let row = |r: usize, dx: usize| &open[r * pw + dx..r * pw + dx + w];
+            let (sw, s, se) = (row(y - 1, 0), row(y - 1, 1), row(y - 1, 2));
+            let (w_, c, e) = (row(y, 0), row(y, 1), row(y, 2));
+            let (nw, n, ne) = (row(y + 1, 0), row(y + 1, 1), row(y + 1, 2));
+            let out = &mut self.moves[y * pw + 1..y * pw + 1 + w];
+            for i in 0..w {
+                let (e, n, w, s) = (e[i], n[i], w_[i], s[i]);
+                let bits = e
+                    | n << 1
+                    | w << 2
+                    | s << 3
+                    | (ne[i] & ((e & n) | cut)) << 4
+                    | (nw[i] & ((n & w) | cut)) << 5
+                    | (sw[i] & ((w & s) | cut)) << 6
+                    | (se[i] & ((s & e) | cut)) << 7;
+                out[i] = bits * c[i];
+            }
+        }
     }
 
     /// The moves allowed from padded cell `s` (see `moves`); none from an occupied cell or
@@ -1103,6 +1132,9 @@ mod tests {
         /// inconsistent cells are queued, with keys no larger than their current keys.
         fn invariants(&self) -> std::result::Result<(), String> {
             for s in 0..self.node.len() {
+                if self.moves[s] != self.allowed_moves(s) {
+                    return Err(format!("moves of {:?} are stale", self.cell(s)));
+                }
                 let n = self.node[s];
                 let want = if s == self.goal {
                     0.0
