@@ -12,7 +12,10 @@ from rich.console import Console
 from rich.table import Table
 
 app = typer.Typer(help="offroad: zero-shot off-road navigation.", no_args_is_help=True)
-bench_app = typer.Typer(help="Benchmarks against plain-numpy baselines.", no_args_is_help=True)
+bench_app = typer.Typer(
+    help="Benchmarks: the Rust core against baselines and against known optima.",
+    no_args_is_help=True,
+)
 app.add_typer(bench_app, name="bench")
 # Piped or captured output gets room for the whole table instead of the 80-column default.
 console = Console(width=None if sys.stdout.isatty() else 110)
@@ -59,3 +62,66 @@ def bench_voxelize(
     rows = [bench.bench_cloud(kind, points, repeats) for kind in kinds]
     console.print(bench.table(rows, repeats))
     console.print(bench.variants_line(rows))
+
+
+@bench_app.command("dstar")
+def bench_dstar(
+    repeats: Annotated[int, typer.Option(min=1, help="Timed runs of each case.")] = 15,
+    size: Annotated[int, typer.Option(min=60, help="Cells a side (the paper's: 600).")] = 600,
+    seed: Annotated[int, typer.Option(help="Seed of the random obstacles.")] = 0,
+) -> None:
+    """Time D* Lite's initial plan and three replans, each against a fresh plan."""
+    from offroad.bench import dstar as bench
+
+    report = bench.run(size, repeats, seed)
+    console.print(bench.table(report))
+    for line in bench.verdicts(report):
+        console.print(line, highlight=False)
+
+
+@bench_app.command("movingai")
+def bench_movingai(
+    data: Annotated[
+        Path | None,
+        typer.Option(help="Folder of .map + .map.scen files [default: ../shared/data/movingai]."),
+    ] = None,
+    limit: Annotated[
+        int | None, typer.Option(min=1, help="Only the first N scenarios of each map.")
+    ] = None,
+) -> None:
+    """Plan every MovingAI scenario with D* Lite (cell size 1) and count the optimal lengths
+    reproduced to 1e-4. Exits 1 if any is missed."""
+    from offroad.eval import movingai
+
+    root = data if data is not None else movingai.default_data_dir()
+    maps = movingai.benchmarks(root) if root.is_dir() else []
+    if not maps:
+        console.print(f"no MovingAI .map files under {root} (pass --data DIR)", highlight=False)
+        raise typer.Exit(2)
+    t = Table(title=f"D* Lite on MovingAI scenarios ({root}), tolerance {movingai.TOLERANCE:g}")
+    for col in ("map", "size", "matched", "max error", "total s", "mean ms", "max ms"):
+        t.add_column(col, justify="left" if col == "map" else "right")
+    t.add_column("expanded\nper scenario", justify="right")
+    matched = total = 0
+    missed = []
+    for map_path, scen_path in maps:
+        scenarios = movingai.read_scenarios(scen_path)[:limit]
+        r = movingai.run_map(map_path, scenarios)
+        matched, total = matched + r.matched, total + r.total
+        missed += [(r.name, s, cost) for s, cost in r.mismatches]
+        t.add_row(
+            r.name,
+            f"{r.width} x {r.height}",
+            f"{r.matched} / {r.total}",
+            f"{r.max_error:.1e}",
+            f"{r.seconds:.2f}",
+            f"{1e3 * r.seconds / max(1, r.total):.2f}",
+            f"{r.max_ms:.1f}",
+            f"{r.expanded / max(1, r.total):,.0f}",
+        )
+    console.print(t)
+    console.print(f"{matched} / {total} scenarios matched the optimal length", highlight=False)
+    for name, s, cost in missed[:10]:
+        console.print(f"missed: {name} {s.start} -> {s.goal}: {cost} vs {s.optimal}")
+    if missed:
+        raise typer.Exit(1)
