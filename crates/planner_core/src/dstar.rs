@@ -518,7 +518,11 @@ impl DStarLite {
     /// that compiles to vector instructions: most of the planner's construction).
     fn all_moves(&mut self) {
         let pw = self.pw;
-        let open: Vec<u8> = self.class.iter().map(|&c| (c != CLASS_BLOCKED) as u8).collect();
+        let open: Vec<u8> = self
+            .class
+            .iter()
+            .map(|&c| (c != CLASS_BLOCKED) as u8)
+            .collect();
         let cut = self.options.allow_corner_cutting as u8;
         let w = self.width;
         for y in 1..=self.height {
@@ -593,8 +597,10 @@ impl DStarLite {
             } else if nu.g > nu.rhs {
                 self.expanded += 1;
                 self.node[u].g = nu.rhs;
-                self.queue.pop();
-                self.lower(u, ux, uy, nu.rhs);
+                // u leaves the queue; its entry is reused by the first cell that lower() queues
+                if self.lower(u, ux, uy, nu.rhs) {
+                    self.queue.remove(u);
+                }
             } else {
                 self.expanded += 1;
                 self.node[u].g = f64::INFINITY;
@@ -606,12 +612,16 @@ impl DStarLite {
     }
 
     /// `g(u)` fell to `gu`: the predecessors may now reach the goal more cheaply through `u`.
+    /// `u`, just made consistent, is still queued: the first predecessor to be queued takes
+    /// its entry (one sift instead of removing u and inserting it); returns whether `u` is
+    /// still queued, for the caller to remove.
     #[inline(always)]
-    fn lower(&mut self, u: usize, ux: i64, uy: i64, gu: f64) {
+    fn lower(&mut self, u: usize, ux: i64, uy: i64, gu: f64) -> bool {
         let enter = self.enter[self.class[u] as usize];
         if enter[0].is_infinite() {
-            return; // an occupied goal: nothing can move into it
+            return true; // an occupied goal: nothing can move into it
         }
+        let mut u_queued = true;
         let via = [enter[0] + gu, enter[1] + gu];
         // Which predecessors improve, as a bit mask, computed without branches (whether a
         // neighbour can move here or improves is as good as random); then only those are
@@ -641,11 +651,15 @@ impl DStarLite {
                 let key = self.key(n, ux + DX[d], uy + DY[d]);
                 if old.g != old.rhs {
                     self.queue.update(s, key);
+                } else if u_queued {
+                    self.queue.replace(u, s, key);
+                    u_queued = false;
                 } else {
                     self.queue.push(s, key);
                 }
             }
         }
+        u_queued
     }
 
     /// `g(u)` rose from `g_old` to infinity: predecessors whose `rhs` came through `u` look

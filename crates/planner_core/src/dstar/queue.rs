@@ -114,6 +114,22 @@ impl Queue {
         }
     }
 
+    /// Removes queued cell `old` and inserts cell `cell`, not queued, with `key`: one sift from
+    /// where `old` was. Counts as a removal and an insertion.
+    #[inline]
+    pub fn replace(&mut self, old: usize, cell: usize, key: Key) {
+        self.pops += 1;
+        self.pushes += 1;
+        let i = self.pos[old] as usize;
+        self.pos[old] = NOT_QUEUED;
+        let k = pack(key);
+        if k < self.keys[i] {
+            self.sift_up(i, k, cell as u32);
+        } else {
+            self.sift_down(i, k, cell as u32);
+        }
+    }
+
     /// Removes the top entry (the queue must not be empty).
     #[inline]
     pub fn pop(&mut self) {
@@ -142,8 +158,11 @@ impl Queue {
     /// Removes a queued cell.
     #[inline]
     pub fn remove(&mut self, cell: usize) {
-        self.pops += 1;
         let i = self.pos[cell] as usize;
+        if i == 0 {
+            return self.pop();
+        }
+        self.pops += 1;
         self.pos[cell] = NOT_QUEUED;
         let (Some(k), Some(c)) = (self.keys.pop(), self.cells.pop()) else {
             return;
