@@ -41,3 +41,5 @@ test: setup
 bench: setup
 	$(WITH_LIBPYTHON) cargo bench
 	$(VENV)/bin/offroad bench voxelize
+	$(VENV)/bin/offroad bench dstar
+	$(VENV)/bin/offroad bench movingai

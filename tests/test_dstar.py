@@ -371,3 +371,48 @@ def test_movingai_readers(tmp_path: Path) -> None:
     (tmp_path / "bad.map").write_text("type octile\nheight 2\nwidth 3\nmap\n...\n")
     with pytest.raises(ValueError, match="2 rows of 3"):
         movingai.read_map(tmp_path / "bad.map")
+
+
+# --- the benchmark commands -------------------------------------------------------------------
+
+
+def test_cli_bench_dstar_prints_one_table() -> None:
+    from typer.testing import CliRunner
+
+    from offroad.cli import app
+
+    result = CliRunner().invoke(app, ["bench", "dstar", "--size", "100", "--repeats", "2"])
+    assert result.exit_code == 0, result.output
+    for word in ("initial plan", "(a) 10 cells ahead", "(b) 5 m block", "(c) move 10", "fresh"):
+        assert word in result.output
+    assert result.output.count("met: ") + result.output.count("MISSED: ") == 6
+    # a seed whose corners are walled in says so
+    result = CliRunner().invoke(app, ["bench", "dstar", "--size", "80", "--repeats", "1"])
+    assert result.exit_code == 2 and "seed 0: no path from (0, 0) to (79, 79)" in result.output
+
+
+def test_bench_dstar_grid_is_seeded_and_reachable() -> None:
+    from offroad.bench import dstar as bench
+
+    cells = bench.obstacle_cells()
+    np.testing.assert_array_equal(cells, bench.obstacle_cells())
+    assert cells.shape == (600, 600) and abs((cells == OCCUPIED).mean() - 0.2) < 0.005
+    assert cells[0, 0] == cells[-1, -1] == FREE
+
+
+def test_cli_bench_movingai(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from offroad.cli import app
+
+    (tmp_path / "m.map").write_text("type octile\nheight 2\nwidth 3\nmap\n...\n.@.\n")
+    scen = "version 1\n0\tm.map\t3\t2\t0\t0\t2\t1\t{}\n"
+    (tmp_path / "m.map.scen").write_text(scen.format("3.00000000"))  # not past the "@"
+    result = CliRunner().invoke(app, ["bench", "movingai", "--data", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+    assert "1 / 1 scenarios matched" in result.output
+    (tmp_path / "m.map.scen").write_text(scen.format("2.41421356"))
+    result = CliRunner().invoke(app, ["bench", "movingai", "--data", str(tmp_path)])
+    assert result.exit_code == 1 and "missed: m.map (0, 0) -> (2, 1)" in result.output
+    result = CliRunner().invoke(app, ["bench", "movingai", "--data", str(tmp_path / "none")])
+    assert result.exit_code == 2 and "no MovingAI .map files" in result.output

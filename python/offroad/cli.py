@@ -73,7 +73,11 @@ def bench_dstar(
     """Time D* Lite's initial plan and three replans, each against a fresh plan."""
     from offroad.bench import dstar as bench
 
-    report = bench.run(size, repeats, seed)
+    try:
+        report = bench.run(size, repeats, seed)
+    except ValueError as e:
+        console.print(str(e), highlight=False)
+        raise typer.Exit(2) from None
     console.print(bench.table(report))
     for line in bench.verdicts(report):
         console.print(line, highlight=False)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from rich.table import Table
 
-from offroad.planner import FREE, OCCUPIED, DStarLite, OccupancyGrid, Plan
+from offroad.planner import FREE, OCCUPIED, DStarLite, NoPathError, OccupancyGrid, Plan
 
 SIZE = 600  # cells a side
 CELL = 0.2  # metres
@@ -133,7 +133,10 @@ def run(size: int = SIZE, repeats: int = 15, seed: int = SEED) -> Report:
             t0 = time.perf_counter()
             planner = DStarLite(grid, start, goal)
             construct.append((time.perf_counter() - t0) * 1e3)
-            ms, plan = _timed(planner.plan)
+            try:
+                ms, plan = _timed(planner.plan)
+            except NoPathError as e:
+                raise ValueError(f"seed {seed}: {e} on this grid; pick another seed") from None
             initial.append(ms)
             del planner
         path = plan.cells
