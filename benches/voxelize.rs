@@ -29,8 +29,19 @@ fn uniform_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
 
 /// An organised camera cloud of about `n` points (16:9 image, row by row, as a stereo camera
 /// publishes it): a camera 1.6 m up at the map centre, pitched 12 degrees down, 90 degree field
-/// of view, over gently rolling ground with obstacle patches; no return (NaN) past 40 m.
+/// of view, over gently rolling ground with obstacle patches; stereo range noise growing with the
+/// square of the range (sigma 0.005 + 0.0005 t^2 m, as `offroad.example`); no return (NaN) past
+/// 40 m.
 fn camera_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
+    let mut state = 0x2545_F491_4F6C_DD1Du64;
+    let mut uniform = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    // Irwin-Hall: the sum of 12 uniforms minus 6 is close to a standard normal.
+    let mut normal = || (0..12).map(|_| uniform()).sum::<f64>() - 6.0;
     let h = ((n as f64 * 9.0 / 16.0).sqrt()).round() as usize;
     let w = n / h;
     let (pitch, f) = (12f64.to_radians(), w as f64 / 2.0);
@@ -59,7 +70,9 @@ fn camera_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
                 labels.push(0);
                 continue;
             }
-            let z = 0.3 * (x / 7.0).sin() * (y / 5.0).cos();
+            let t = t + normal() * (0.005 + 0.0005 * t * t);
+            let (x, y) = (60.0 + t * ray[0], 60.0 + t * ray[1]);
+            let z = 0.3 * (x / 7.0).sin() * (y / 5.0).cos() + 1.6 + t * ray[2];
             flat.extend([x as f32, y as f32, z as f32]);
             labels.push(((x * 0.7).sin() * (y * 0.9).cos() > 0.6) as u8);
         }
