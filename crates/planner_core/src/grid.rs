@@ -178,10 +178,10 @@ impl OccupancyGrid {
             cell_size,
             origin: Point2::new(origin[0], origin[1]),
             rule,
-            values: vec![UNKNOWN; n],
-            evidence: vec![CellEvidence::EMPTY; n + 1],
-            frame_flags: vec![0; n + 1],
-            dirty: vec![0; n / DIRTY_BLOCK + 2],
+            values: filled(n, UNKNOWN)?,
+            evidence: filled(n + 1, CellEvidence::EMPTY)?,
+            frame_flags: filled(n + 1, 0)?,
+            dirty: filled(n / DIRTY_BLOCK + 2, 0)?,
         })
     }
 
@@ -354,6 +354,20 @@ impl OccupancyGrid {
             }
         }
     }
+}
+
+/// `n` copies of `value`, or an error (not an abort) when the memory cannot be had.
+fn filled<T: Clone>(n: usize, value: T) -> Result<Vec<T>> {
+    let mut v = Vec::new();
+    v.try_reserve_exact(n).map_err(|_| {
+        Error::invalid(
+            "width * height",
+            "a grid that fits in memory",
+            format!("{n} cells of {} bytes", std::mem::size_of::<T>()),
+        )
+    })?;
+    v.resize(n, value);
+    Ok(v)
 }
 
 /// Whether `v` is one of the three cell values.
