@@ -466,56 +466,31 @@ impl<'g> Frame<'g> {
             let z: &[f32; GROUP] = b.z[k..k + GROUP].try_into().expect("GROUP z");
             let ob: &[u8; GROUP] = b.obstacle[k..k + GROUP].try_into().expect("GROUP labels");
             let same = (0..GROUP).fold(0u32, |m, j| m | (((cells[j] == run.0) as u32) << j));
-            let n = (!same).trailing_zeros() as usize;
-            if n == 0 {
-                // Cells changing point by point (a scattered cloud): merge one by one.
-                for k in k..k + GROUP {
-                    let (i, z) = (b.cell[k], b.z[k]);
-                    let flag = 1 | (b.obstacle[k] << 1);
-                    if i == run.0 {
-                        run = (i, min(run.1, z), max(run.2, z), run.3 + 1, run.4 | flag);
-                    } else {
-                        commit(run.0, run.1, run.2, run.3, run.4);
-                        run = (i, z, z, 1, flag);
-                    }
-                }
+            if same == (1 << GROUP) - 1 {
+                let lo = z.iter().fold(f32::INFINITY, |m, &v| min(m, v));
+                let hi = z.iter().fold(f32::NEG_INFINITY, |m, &v| max(m, v));
+                let o = ob.iter().fold(0u8, |m, &o| m | o);
+                run = (run.0, min(run.1, lo), max(run.2, hi), run.3 + GROUP as u32, run.4 | 1 | (o << 1));
                 k += GROUP;
                 continue;
             }
-            let lo = (0..GROUP).fold(f32::INFINITY, |m, j| {
-                min(m, if j < n { z[j] } else { f32::INFINITY })
-            });
-            let hi = (0..GROUP).fold(f32::NEG_INFINITY, |m, j| {
-                max(m, if j < n { z[j] } else { f32::NEG_INFINITY })
-            });
-            let o = (0..GROUP).fold(0u8, |m, j| m | if j < n { ob[j] } else { 0 });
-            run = (
-                run.0,
-                min(run.1, lo),
-                max(run.2, hi),
-                run.3 + n as u32,
-                run.4 | 1 | (o << 1),
-            );
-            if n == GROUP {
-                k += GROUP;
-            } else {
+            // Cells change inside these points: each one goes straight to its cell (no branch
+            // per point, which noisy far-field points would mispredict half the time).
+            if run.3 > 0 {
                 commit(run.0, run.1, run.2, run.3, run.4);
-                let j = k + n;
-                run = (b.cell[j], b.z[j], b.z[j], 1, 1 | (b.obstacle[j] << 1));
-                k = j + 1;
             }
+            for j in 0..GROUP {
+                commit(cells[j], z[j], z[j], 1, 1 | (ob[j] << 1));
+            }
+            run = (cells[GROUP - 1], f32::INFINITY, f32::NEG_INFINITY, 0, 0);
+            k += GROUP;
+        }
+        if run.3 > 0 {
+            commit(run.0, run.1, run.2, run.3, run.4);
         }
         for k in k..len {
-            let (i, z) = (b.cell[k], b.z[k]);
-            let flag = 1 | (b.obstacle[k] << 1);
-            if i == run.0 {
-                run = (i, min(run.1, z), max(run.2, z), run.3 + 1, run.4 | flag);
-            } else {
-                commit(run.0, run.1, run.2, run.3, run.4);
-                run = (i, z, z, 1, flag);
-            }
+            commit(b.cell[k], b.z[k], b.z[k], 1, 1 | (b.obstacle[k] << 1));
         }
-        commit(run.0, run.1, run.2, run.3, run.4);
     }
 
     /// Fuses each flagged cell's verdict into its value, collecting the changes, and clears the
