@@ -216,7 +216,7 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
 /// grid's sentinel cell instead of branching.
 const BLOCK: usize = 1024;
 /// Points merged at once when they share their run's cell.
-const GROUP: usize = 8;
+const GROUP: usize = 4;
 
 /// Loads a block from contiguous (N, 3) points and finds its cells, compiled for `isa`.
 #[inline(always)]
