@@ -440,56 +440,50 @@ impl<'g> Frame<'g> {
         self.report.dropped_nonfinite += b.nonfinite;
         self.report.points_used += b.used;
         self.report.dropped_outside += len - b.nonfinite - b.used;
-        // Runs of points in one cell (the common case in an organised camera cloud, where
-        // neighbouring pixels share a cell) are merged in registers and written once.
-        if len == 0 {
-            return;
-        }
         let evidence = &mut self.grid.evidence[..];
         let flags = &mut self.grid.frame_flags[..];
         let dirty = &mut self.grid.dirty[..];
-        let mut commit = |i: u32, z_min: f32, z_max: f32, count: u32, flag: u8| {
+        let mut commit = |i: u32, z_min: f32, z_max: f32, count: u32, obstacle: u8| {
             let i = i as usize;
             let e = &mut evidence[i];
             e.count = e.count.saturating_add(count);
             e.z_min = min(e.z_min, z_min);
             e.z_max = max(e.z_max, z_max);
-            flags[i] |= flag;
+            flags[i] |= 1 | (obstacle << 1);
             dirty[i / DIRTY_BLOCK] = 1;
         };
-        let mut run = (b.cell[0], b.z[0], b.z[0], 0u32, 0u8);
+        // Points go GROUP at a time. A group wholly in the current run's cell (the common case
+        // in an organised camera cloud, where neighbouring pixels share a cell) is merged into
+        // the run in registers; the run is written once, when it ends. Any other group's points
+        // go straight to their cells, with no branch per point (noisy far-field points, whose
+        // cells alternate, would mispredict it half the time).
+        let mut run = Run::new(b.cell[0]);
         let mut k = 0;
         while k + GROUP <= len {
-            // The next GROUP points: those leading ones in the run's cell are merged at once
-            // (vectorised); the first one in another cell starts the next run.
             let cells: &[u32; GROUP] = b.cell[k..k + GROUP].try_into().expect("GROUP cells");
             let z: &[f32; GROUP] = b.z[k..k + GROUP].try_into().expect("GROUP z");
             let ob: &[u8; GROUP] = b.obstacle[k..k + GROUP].try_into().expect("GROUP labels");
-            let same = (0..GROUP).fold(0u32, |m, j| m | (((cells[j] == run.0) as u32) << j));
+            let same = (0..GROUP).fold(0u32, |m, j| m | (((cells[j] == run.cell) as u32) << j));
             if same == (1 << GROUP) - 1 {
+                // Reduced apart from the run, so the run carries one dependency per group.
                 let lo = z.iter().fold(f32::INFINITY, |m, &v| min(m, v));
                 let hi = z.iter().fold(f32::NEG_INFINITY, |m, &v| max(m, v));
-                let o = ob.iter().fold(0u8, |m, &o| m | o);
-                run = (run.0, min(run.1, lo), max(run.2, hi), run.3 + GROUP as u32, run.4 | 1 | (o << 1));
-                k += GROUP;
-                continue;
+                run.z_min = min(run.z_min, lo);
+                run.z_max = max(run.z_max, hi);
+                run.obstacle |= ob.iter().fold(0, |m, &o| m | o);
+                run.count += GROUP as u32;
+            } else {
+                run.commit(&mut commit);
+                for j in 0..GROUP {
+                    commit(cells[j], z[j], z[j], 1, ob[j]);
+                }
+                run = Run::new(cells[GROUP - 1]);
             }
-            // Cells change inside these points: each one goes straight to its cell (no branch
-            // per point, which noisy far-field points would mispredict half the time).
-            if run.3 > 0 {
-                commit(run.0, run.1, run.2, run.3, run.4);
-            }
-            for j in 0..GROUP {
-                commit(cells[j], z[j], z[j], 1, 1 | (ob[j] << 1));
-            }
-            run = (cells[GROUP - 1], f32::INFINITY, f32::NEG_INFINITY, 0, 0);
             k += GROUP;
         }
-        if run.3 > 0 {
-            commit(run.0, run.1, run.2, run.3, run.4);
-        }
+        run.commit(&mut commit);
         for k in k..len {
-            commit(b.cell[k], b.z[k], b.z[k], 1, 1 | (b.obstacle[k] << 1));
+            commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
         }
     }
 
@@ -556,6 +550,35 @@ impl<'g> Frame<'g> {
         grid.frame_flags[n] = 0;
         grid.dirty.fill(0);
         report
+    }
+}
+
+/// Consecutive points in one cell, merged so far.
+struct Run {
+    cell: u32,
+    z_min: f32,
+    z_max: f32,
+    count: u32,
+    obstacle: u8,
+}
+
+impl Run {
+    #[inline(always)]
+    fn new(cell: u32) -> Run {
+        Run {
+            cell,
+            z_min: f32::INFINITY,
+            z_max: f32::NEG_INFINITY,
+            count: 0,
+            obstacle: 0,
+        }
+    }
+
+    #[inline(always)]
+    fn commit(&self, commit: &mut impl FnMut(u32, f32, f32, u32, u8)) {
+        if self.count > 0 {
+            commit(self.cell, self.z_min, self.z_max, self.count, self.obstacle);
+        }
     }
 }
 
