@@ -64,7 +64,6 @@ fn camera_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
             } else {
                 f64::INFINITY
             };
-            let (x, y) = (60.0 + t * ray[0], 60.0 + t * ray[1]);
             if (t * ray[0]).hypot(t * ray[1]) > 40.0 {
                 flat.extend([f32::NAN; 3]);
                 labels.push(0);

@@ -307,7 +307,8 @@ def test_cell_size_outside_the_supported_range_is_refused(s: float) -> None:
 def test_cell_size_at_the_range_ends_follows_the_rule(s: float) -> None:
     grid = OccupancyGrid(10, 10, s)
     ref = ReferenceGrid.like(grid)
-    voxelize_both(grid, ref, np.array([[0.0, 0.0, 0.0], [3.5 * s, 2.5 * s, 0.0]]), np.ones(2, np.uint8))
+    points = np.array([[0.0, 0.0, 0.0], [3.5 * s, 2.5 * s, 0.0]])
+    voxelize_both(grid, ref, points, np.ones(2, np.uint8))
 
 
 # --- bad input: the right exception, naming the argument, and the grid untouched --------------
