@@ -318,10 +318,10 @@ fn fast_axis(x: f32, o: f32, inv: f32, n: f32, margin: f32) -> (u32, bool, bool)
 /// How close to a cell edge, in cells, the fast f32 index must be re-checked exactly along an
 /// axis of `n` cells from origin `o`. The f32 quotient differs from the exact one by at most
 /// about 2^-22 (|x| + |o|) / s cells (rounding x, o, their difference and the product), and a
-/// point whose fast index is in [-1, n] has |x| <= |o| + (n + 2) s; the margin is 4 times the
+/// point whose fast index is in [-1, n] has |x| <= |o| + (n + 2) s; the margin is 2 times the
 /// error there, plus 1e-6.
 fn edge_margin(o: f64, s: f64, n: usize) -> f32 {
-    ((2.0 * o.abs() + (n as f64 + 2.0) * s) / s / 1_048_576.0 + 1e-6) as f32
+    ((2.0 * o.abs() + (n as f64 + 2.0) * s) / s / 2_097_152.0 + 1e-6) as f32
 }
 
 /// `floor(d / s)` by exact f64 division, when it lies in `[0, n)`.
