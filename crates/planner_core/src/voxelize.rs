@@ -216,7 +216,7 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
 /// grid's sentinel cell instead of branching.
 const BLOCK: usize = 1024;
 /// Points merged at once when they share their run's cell.
-const GROUP: usize = 8;
+const GROUP: usize = 4;
 
 /// Loads a block from contiguous (N, 3) points and finds its cells, compiled for `isa`.
 #[inline(always)]
@@ -318,10 +318,10 @@ fn fast_axis(x: f32, o: f32, inv: f32, n: f32, margin: f32) -> (u32, bool, bool)
 /// How close to a cell edge, in cells, the fast f32 index must be re-checked exactly along an
 /// axis of `n` cells from origin `o`. The f32 quotient differs from the exact one by at most
 /// about 2^-22 (|x| + |o|) / s cells (rounding x, o, their difference and the product), and a
-/// point whose fast index is in [-1, n] has |x| <= |o| + (n + 2) s; the margin is 4 times the
+/// point whose fast index is in [-1, n] has |x| <= |o| + (n + 2) s; the margin is 2 times the
 /// error there, plus 1e-6.
 fn edge_margin(o: f64, s: f64, n: usize) -> f32 {
-    ((2.0 * o.abs() + (n as f64 + 2.0) * s) / s / 1_048_576.0 + 1e-6) as f32
+    ((2.0 * o.abs() + (n as f64 + 2.0) * s) / s / 2_097_152.0 + 1e-6) as f32
 }
 
 /// `floor(d / s)` by exact f64 division, when it lies in `[0, n)`.
@@ -440,82 +440,51 @@ impl<'g> Frame<'g> {
         self.report.dropped_nonfinite += b.nonfinite;
         self.report.points_used += b.used;
         self.report.dropped_outside += len - b.nonfinite - b.used;
-        // Runs of points in one cell (the common case in an organised camera cloud, where
-        // neighbouring pixels share a cell) are merged in registers and written once.
-        if len == 0 {
-            return;
-        }
         let evidence = &mut self.grid.evidence[..];
         let flags = &mut self.grid.frame_flags[..];
         let dirty = &mut self.grid.dirty[..];
-        let mut commit = |i: u32, z_min: f32, z_max: f32, count: u32, flag: u8| {
+        let mut commit = |i: u32, z_min: f32, z_max: f32, count: u32, obstacle: u8| {
             let i = i as usize;
             let e = &mut evidence[i];
             e.count = e.count.saturating_add(count);
             e.z_min = min(e.z_min, z_min);
             e.z_max = max(e.z_max, z_max);
-            flags[i] |= flag;
+            flags[i] |= 1 | (obstacle << 1);
             dirty[i / DIRTY_BLOCK] = 1;
         };
-        let mut run = (b.cell[0], b.z[0], b.z[0], 0u32, 0u8);
+        // Points go GROUP at a time. A group wholly in the current run's cell (the common case
+        // in an organised camera cloud, where neighbouring pixels share a cell) is merged into
+        // the run in registers; the run is written once, when it ends. Any other group's points
+        // go straight to their cells, with no branch per point (noisy far-field points, whose
+        // cells alternate, would mispredict it half the time).
+        let mut run = Run::new(b.cell[0]);
         let mut k = 0;
         while k + GROUP <= len {
-            // The next GROUP points: those leading ones in the run's cell are merged at once
-            // (vectorised); the first one in another cell starts the next run.
             let cells: &[u32; GROUP] = b.cell[k..k + GROUP].try_into().expect("GROUP cells");
             let z: &[f32; GROUP] = b.z[k..k + GROUP].try_into().expect("GROUP z");
             let ob: &[u8; GROUP] = b.obstacle[k..k + GROUP].try_into().expect("GROUP labels");
-            let same = (0..GROUP).fold(0u32, |m, j| m | (((cells[j] == run.0) as u32) << j));
-            let n = (!same).trailing_zeros() as usize;
-            if n == 0 {
-                // Cells changing point by point (a scattered cloud): merge one by one.
-                for k in k..k + GROUP {
-                    let (i, z) = (b.cell[k], b.z[k]);
-                    let flag = 1 | (b.obstacle[k] << 1);
-                    if i == run.0 {
-                        run = (i, min(run.1, z), max(run.2, z), run.3 + 1, run.4 | flag);
-                    } else {
-                        commit(run.0, run.1, run.2, run.3, run.4);
-                        run = (i, z, z, 1, flag);
-                    }
+            let same = (0..GROUP).fold(0u32, |m, j| m | (((cells[j] == run.cell) as u32) << j));
+            if same == (1 << GROUP) - 1 {
+                // Reduced apart from the run, so the run carries one dependency per group.
+                let lo = z.iter().fold(f32::INFINITY, |m, &v| min(m, v));
+                let hi = z.iter().fold(f32::NEG_INFINITY, |m, &v| max(m, v));
+                run.z_min = min(run.z_min, lo);
+                run.z_max = max(run.z_max, hi);
+                run.obstacle |= ob.iter().fold(0, |m, &o| m | o);
+                run.count += GROUP as u32;
+            } else {
+                run.commit(&mut commit);
+                for j in 0..GROUP {
+                    commit(cells[j], z[j], z[j], 1, ob[j]);
                 }
-                k += GROUP;
-                continue;
+                run = Run::new(cells[GROUP - 1]);
             }
-            let lo = (0..GROUP).fold(f32::INFINITY, |m, j| {
-                min(m, if j < n { z[j] } else { f32::INFINITY })
-            });
-            let hi = (0..GROUP).fold(f32::NEG_INFINITY, |m, j| {
-                max(m, if j < n { z[j] } else { f32::NEG_INFINITY })
-            });
-            let o = (0..GROUP).fold(0u8, |m, j| m | if j < n { ob[j] } else { 0 });
-            run = (
-                run.0,
-                min(run.1, lo),
-                max(run.2, hi),
-                run.3 + n as u32,
-                run.4 | 1 | (o << 1),
-            );
-            if n == GROUP {
-                k += GROUP;
-            } else {
-                commit(run.0, run.1, run.2, run.3, run.4);
-                let j = k + n;
-                run = (b.cell[j], b.z[j], b.z[j], 1, 1 | (b.obstacle[j] << 1));
-                k = j + 1;
-            }
+            k += GROUP;
         }
+        run.commit(&mut commit);
         for k in k..len {
-            let (i, z) = (b.cell[k], b.z[k]);
-            let flag = 1 | (b.obstacle[k] << 1);
-            if i == run.0 {
-                run = (i, min(run.1, z), max(run.2, z), run.3 + 1, run.4 | flag);
-            } else {
-                commit(run.0, run.1, run.2, run.3, run.4);
-                run = (i, z, z, 1, flag);
-            }
+            commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
         }
-        commit(run.0, run.1, run.2, run.3, run.4);
     }
 
     /// Fuses each flagged cell's verdict into its value, collecting the changes, and clears the
@@ -581,6 +550,35 @@ impl<'g> Frame<'g> {
         grid.frame_flags[n] = 0;
         grid.dirty.fill(0);
         report
+    }
+}
+
+/// Consecutive points in one cell, merged so far.
+struct Run {
+    cell: u32,
+    z_min: f32,
+    z_max: f32,
+    count: u32,
+    obstacle: u8,
+}
+
+impl Run {
+    #[inline(always)]
+    fn new(cell: u32) -> Run {
+        Run {
+            cell,
+            z_min: f32::INFINITY,
+            z_max: f32::NEG_INFINITY,
+            count: 0,
+            obstacle: 0,
+        }
+    }
+
+    #[inline(always)]
+    fn commit(&self, commit: &mut impl FnMut(u32, f32, f32, u32, u8)) {
+        if self.count > 0 {
+            commit(self.cell, self.z_min, self.z_max, self.count, self.obstacle);
+        }
     }
 }
 
