@@ -190,10 +190,11 @@ impl Queue {
     fn min_child(&self, first: usize, n: usize) -> usize {
         let k = &self.keys;
         if first + ARITY <= n {
+            // values selected alongside indices, so the last comparison waits on no reload
             let k = &k[first..first + ARITY];
-            let a = (k[1] < k[0]) as usize;
-            let b = 2 + (k[3] < k[2]) as usize;
-            first + if k[b] < k[a] { b } else { a }
+            let (a, ka) = if k[1] < k[0] { (1, k[1]) } else { (0, k[0]) };
+            let (b, kb) = if k[3] < k[2] { (3, k[3]) } else { (2, k[2]) };
+            first + if kb < ka { b } else { a }
         } else {
             let mut m = first;
             for c in first + 1..n {
