@@ -5,6 +5,7 @@ or unreachable case, and the MovingAI benchmarks' optimal lengths."""
 from __future__ import annotations
 
 import math
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -259,6 +260,46 @@ def test_repairs_reuse_the_search() -> None:
     total = p.total_stats
     assert total.expanded == first.expanded + replan.expanded + moved.expanded
     assert total.queue_pushes >= total.queue_pops
+
+
+def test_plans_run_while_other_python_threads_run() -> None:
+    """Two threads plan on their own planners while a third runs Python: the plans are the
+    single-threaded ones, and the Python thread advances during them (the GIL is released)."""
+    grids = [obstacle_grid(300, seed) for seed in (3, 4)]
+    want = [DStarLite(g, (0, 0), (299, 299)).plan() for g in grids]
+    stop, ticks = threading.Event(), [0]
+    progressed: list[int] = []
+    got: dict[int, Plan] = {}
+    errors: list[BaseException] = []
+
+    def spin() -> None:
+        while not stop.is_set():
+            ticks[0] += 1
+
+    def work(k: int) -> None:
+        try:
+            for _ in range(4):
+                planner = DStarLite(grids[k], (0, 0), (299, 299))
+                before = ticks[0]
+                got[k] = planner.plan()
+                progressed.append(ticks[0] - before)
+        except BaseException as e:  # noqa: BLE001 - reported below
+            errors.append(e)
+
+    spinner = threading.Thread(target=spin)
+    workers = [threading.Thread(target=work, args=(k,)) for k in range(2)]
+    spinner.start()
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(timeout=120)
+    stop.set()
+    spinner.join()
+    assert not errors, errors
+    assert max(progressed) > 0, progressed
+    for k in range(2):
+        np.testing.assert_array_equal(got[k].cells, want[k].cells)
+        assert got[k].cost == want[k].cost
 
 
 # --- bad input ------------------------------------------------------------------------------
