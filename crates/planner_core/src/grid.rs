@@ -71,7 +71,8 @@ impl UpdateRule {
 #[derive(Clone, Copy, Debug)]
 #[repr(C, align(16))]
 pub(crate) struct CellEvidence {
-    pub z_min: f32,
+    /// The lowest z, negated, so that both bounds grow by `max` (one SIMD operation).
+    pub neg_z_min: f32,
     pub z_max: f32,
     pub count: u32,
     pub log_odds: f32,
@@ -79,7 +80,7 @@ pub(crate) struct CellEvidence {
 
 impl CellEvidence {
     const EMPTY: CellEvidence = CellEvidence {
-        z_min: f32::INFINITY,
+        neg_z_min: f32::NEG_INFINITY,
         z_max: f32::NEG_INFINITY,
         count: 0,
         log_odds: 0.0,
@@ -310,7 +311,7 @@ impl OccupancyGrid {
     /// (`None` when no point ever fell there).
     pub fn height_evidence(&self, i: usize) -> Option<(f32, f32, u32)> {
         let e = self.evidence[..self.values.len()].get(i)?;
-        (e.count > 0).then_some((e.z_min, e.z_max, e.count))
+        (e.count > 0).then_some((-e.neg_z_min, e.z_max, e.count))
     }
 
     /// Forgets all height evidence (cell values stay).

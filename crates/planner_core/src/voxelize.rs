@@ -447,8 +447,7 @@ impl<'g> Frame<'g> {
             let i = i as usize;
             let e = &mut evidence[i];
             e.count = e.count.saturating_add(count);
-            e.z_min = min(e.z_min, z_min);
-            e.z_max = max(e.z_max, z_max);
+            (e.neg_z_min, e.z_max) = (max(e.neg_z_min, -z_min), max(e.z_max, z_max));
             flags[i] |= 1 | (obstacle << 1);
             dirty[i / DIRTY_BLOCK] = 1;
         };
