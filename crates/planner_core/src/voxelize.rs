@@ -260,7 +260,8 @@ struct Block {
     z: [f32; BLOCK],
     obstacle: [u8; BLOCK],
     cell: [u32; BLOCK],
-    near_edge: [bool; BLOCK],
+    /// 1 where the point is near a cell edge (see [`fast_axis`]), else 0.
+    near_edge: [u8; BLOCK],
     nonfinite: usize,
     used: usize,
 }
@@ -271,7 +272,7 @@ impl Block {
             z: [0.0; BLOCK],
             obstacle: [0; BLOCK],
             cell: [0; BLOCK],
-            near_edge: [false; BLOCK],
+            near_edge: [0; BLOCK],
             nonfinite: 0,
             used: 0,
         })
@@ -357,17 +358,20 @@ impl Geometry {
             b.z[k] = z.to_f32();
             b.obstacle[k] = lc[k].bit();
             let near = fin & (near_x | near_y);
-            b.near_edge[k] = near;
+            b.near_edge[k] = near as u8;
             any_near |= near;
             nonfinite += !fin as usize;
         }
         if any_near {
-            // Eight flags at a time: near-edge points are a few per thousand.
-            let words = b.near_edge[..len].chunks(8).enumerate();
-            let near = words.filter(|(_, w)| w.iter().fold(false, |a, &n| a | n));
-            for k in near.flat_map(|(j, w)| (0..w.len()).filter(|&i| w[i]).map(move |i| 8 * j + i))
-            {
-                {
+            // Eight flags (bytes) a word at a time: near-edge points are a few per thousand.
+            for (w, chunk) in b.near_edge[..len].chunks(8).enumerate() {
+                let mut bytes = [0u8; 8];
+                bytes[..chunk.len()].copy_from_slice(chunk);
+                let mut word = u64::from_le_bytes(bytes);
+                while word != 0 {
+                    let j = word.trailing_zeros() as usize / 8;
+                    word &= !(0xff << (8 * j));
+                    let k = 8 * w + j;
                     let (x, y) = original(k);
                     let cx = exact_axis(x - self.ox, self.s, self.w);
                     let cy = exact_axis(y - self.oy, self.s, self.h);
