@@ -5,7 +5,6 @@ or unreachable case, and the MovingAI benchmarks' optimal lengths."""
 from __future__ import annotations
 
 import math
-import threading
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +27,7 @@ from offroad.planner import (
     SearchStats,
     voxelize,
 )
+from threads import run_beside_python
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
@@ -267,35 +267,9 @@ def test_plans_run_while_other_python_threads_run() -> None:
     single-threaded ones, and the Python thread advances during them (the GIL is released)."""
     grids = [obstacle_grid(300, seed) for seed in (3, 4)]
     want = [DStarLite(g, (0, 0), (299, 299)).plan() for g in grids]
-    stop, ticks = threading.Event(), [0]
-    progressed: list[int] = []
-    got: dict[int, Plan] = {}
-    errors: list[BaseException] = []
-
-    def spin() -> None:
-        while not stop.is_set():
-            ticks[0] += 1
-
-    def work(k: int) -> None:
-        try:
-            for _ in range(4):
-                planner = DStarLite(grids[k], (0, 0), (299, 299))
-                before = ticks[0]
-                got[k] = planner.plan()
-                progressed.append(ticks[0] - before)
-        except BaseException as e:  # noqa: BLE001 - reported below
-            errors.append(e)
-
-    spinner = threading.Thread(target=spin)
-    workers = [threading.Thread(target=work, args=(k,)) for k in range(2)]
-    spinner.start()
-    for w in workers:
-        w.start()
-    for w in workers:
-        w.join(timeout=120)
-    stop.set()
-    spinner.join()
-    assert not errors, errors
+    got, progressed = run_beside_python(
+        [lambda g=g: DStarLite(g, (0, 0), (299, 299)).plan() for g in grids]
+    )
     assert max(progressed) > 0, progressed
     for k in range(2):
         np.testing.assert_array_equal(got[k].cells, want[k].cells)

@@ -4,7 +4,6 @@ the height statistics, checked against the numpy statement in `numpy_reference`.
 from __future__ import annotations
 
 import math
-import threading
 import zlib
 
 import numpy as np
@@ -20,7 +19,8 @@ from numpy_reference import (
     assert_same_state,
     voxelize_both,
 )
-from offroad.planner import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, voxelize
+from offroad.planner import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, VoxelizeReport, voxelize
+from threads import run_beside_python
 
 SPECIALS = [math.nan, math.inf, -math.inf, 1e300, -1e300, 3e38, -3e38]
 
@@ -373,36 +373,13 @@ def test_voxelize_runs_while_other_python_threads_run() -> None:
         for _ in range(2)
     ]
     labels = [(rng.random(len(c)) < 0.2).astype(np.uint8) for c in clouds]
-    stop, ticks = threading.Event(), [0]
-    progressed: list[int] = []
-    results: dict[int, tuple[np.ndarray, object]] = {}
-    errors: list[BaseException] = []
+    grids = [OccupancyGrid(), OccupancyGrid()]
 
-    def spin() -> None:
-        while not stop.is_set():
-            ticks[0] += 1
+    def frame(k: int) -> tuple[np.ndarray, VoxelizeReport]:
+        report = voxelize(grids[k], clouds[k], labels[k])
+        return grids[k].to_array(), report
 
-    def work(k: int) -> None:
-        try:
-            grid = OccupancyGrid()
-            for _ in range(4):
-                before = ticks[0]
-                report = voxelize(grid, clouds[k], labels[k])
-                progressed.append(ticks[0] - before)
-            results[k] = (grid.to_array(), report)
-        except BaseException as e:  # noqa: BLE001 - reported below
-            errors.append(e)
-
-    spinner = threading.Thread(target=spin)
-    workers = [threading.Thread(target=work, args=(k,)) for k in range(2)]
-    spinner.start()
-    for w in workers:
-        w.start()
-    for w in workers:
-        w.join(timeout=120)
-    stop.set()
-    spinner.join()
-    assert not errors, errors
+    results, progressed = run_beside_python([lambda k=k: frame(k) for k in range(2)])
     assert max(progressed) > 0, progressed
     for k in range(2):
         ref = ReferenceGrid(*geometry[:3], geometry[3])

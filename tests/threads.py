@@ -1,0 +1,46 @@
+"""Test harness for GIL release: calls run in worker threads while another thread runs Python."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import TypeVar
+
+R = TypeVar("R")
+
+
+def run_beside_python(calls: list[Callable[[], R]], repeats: int = 4) -> tuple[list[R], list[int]]:
+    """Runs each of `calls` `repeats` times in its own thread while one more thread counts in
+    pure Python. Returns each call's last result and, for every call made, how far the counting
+    thread got meanwhile (above 0 only if the call let go of the GIL). Re-raises the first
+    error a worker met."""
+    stop, ticks = threading.Event(), [0]
+    progressed: list[int] = []
+    results: dict[int, R] = {}
+    errors: list[BaseException] = []
+
+    def spin() -> None:
+        while not stop.is_set():
+            ticks[0] += 1
+
+    def work(k: int) -> None:
+        try:
+            for _ in range(repeats):
+                before = ticks[0]
+                results[k] = calls[k]()
+                progressed.append(ticks[0] - before)
+        except BaseException as e:  # noqa: BLE001 - re-raised below
+            errors.append(e)
+
+    spinner = threading.Thread(target=spin)
+    workers = [threading.Thread(target=work, args=(k,)) for k in range(len(calls))]
+    spinner.start()
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join(timeout=120)
+    stop.set()
+    spinner.join()
+    if errors:
+        raise errors[0]
+    return [results[k] for k in range(len(calls))], progressed
