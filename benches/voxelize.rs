@@ -4,16 +4,20 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Through
 use ndarray::{Array1, Array2};
 use planner_core::{voxelize, OccupancyGrid, UpdateRule};
 
-/// `n` points spread uniformly over the 120 m map (xorshift, fixed seed): the worst case for
-/// the cache, every point in a random cell.
-fn uniform_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
-    let mut state = 0x9E37_79B9_7F4A_7C15u64;
-    let mut next = || {
+/// Uniform numbers in [0, 1) from a fixed seed (xorshift64, so no extra dependency).
+fn xorshift(mut state: u64) -> impl FnMut() -> f64 {
+    move || {
         state ^= state << 13;
         state ^= state >> 7;
         state ^= state << 17;
         (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    }
+}
+
+/// `n` points spread uniformly over the 120 m map (xorshift, fixed seed): the worst case for
+/// the cache, every point in a random cell.
+fn uniform_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
+    let mut next = xorshift(0x9E37_79B9_7F4A_7C15);
     let mut flat = Vec::with_capacity(3 * n);
     let mut labels = Vec::with_capacity(n);
     for _ in 0..n {
@@ -33,13 +37,7 @@ fn uniform_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
 /// square of the range (sigma 0.005 + 0.0005 t^2 m, as `offroad.example`); no return (NaN) past
 /// 40 m.
 fn camera_cloud(n: usize) -> (Array2<f32>, Array1<u8>) {
-    let mut state = 0x2545_F491_4F6C_DD1Du64;
-    let mut uniform = || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut uniform = xorshift(0x2545_F491_4F6C_DD1D);
     // Irwin-Hall: the sum of 12 uniforms minus 6 is close to a standard normal.
     let mut normal = || (0..12).map(|_| uniform()).sum::<f64>() - 6.0;
     let h = ((n as f64 * 9.0 / 16.0).sqrt()).round() as usize;

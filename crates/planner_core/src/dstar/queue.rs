@@ -106,12 +106,7 @@ impl Queue {
     pub fn update(&mut self, cell: usize, key: Key) {
         self.updates += 1;
         let i = self.pos[cell] as usize;
-        let k = pack(key);
-        if k < self.keys[i] {
-            self.sift_up(i, k, cell as u32);
-        } else {
-            self.sift_down(i, k, cell as u32);
-        }
+        self.reposition(i, pack(key), cell as u32);
     }
 
     /// Removes queued cell `old` and inserts cell `cell`, not queued, with `key`: one sift from
@@ -122,12 +117,7 @@ impl Queue {
         self.pushes += 1;
         let i = self.pos[old] as usize;
         self.pos[old] = NOT_QUEUED;
-        let k = pack(key);
-        if k < self.keys[i] {
-            self.sift_up(i, k, cell as u32);
-        } else {
-            self.sift_down(i, k, cell as u32);
-        }
+        self.reposition(i, pack(key), cell as u32);
     }
 
     /// Removes the top entry (the queue must not be empty).
@@ -170,11 +160,7 @@ impl Queue {
         if i < self.keys.len() {
             // The last entry is no smaller than the parent of i when it is no smaller than the
             // entry it replaces, and no larger than i's children when it is smaller: one sift.
-            if k < self.keys[i] {
-                self.sift_up(i, k, c);
-            } else {
-                self.sift_down(i, k, c);
-            }
+            self.reposition(i, k, c);
         }
     }
 
@@ -203,6 +189,17 @@ impl Queue {
                 }
             }
             m
+        }
+    }
+
+    /// Puts cell `c` with packed key `k` at slot `i` (whose old entry is gone), sifting up or
+    /// down to wherever the heap order wants it.
+    #[inline(always)]
+    fn reposition(&mut self, i: usize, k: u128, c: u32) {
+        if k < self.keys[i] {
+            self.sift_up(i, k, c);
+        } else {
+            self.sift_down(i, k, c);
         }
     }
 
