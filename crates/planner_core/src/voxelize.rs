@@ -8,11 +8,11 @@
 //! highest z, count). Points with a non-finite coordinate, or outside the grid, are dropped and
 //! counted. The call validates everything before writing anything: on error the grid is as before.
 //!
-//! How it is fast: points go through in blocks of [`BLOCK`]. For each block, `locate` finds every
+//! How it is fast: points go through in blocks of `BLOCK` (1024). For each block, `locate` finds every
 //! point's cell in f32, vectorised (compiled for AVX-512, AVX2 or plain, picked once per call by
-//! [`Isa`]), and re-checks by exact f64 division the few points within a proven error margin of a
-//! cell edge ([`edge_margin`]); dropped points go to a sentinel cell instead of a branch. Then
-//! `apply` adds the block to the cells: groups of [`GROUP`] points in the current run's cell are
+//! `Isa`), and re-checks by exact f64 division the few points within a proven error margin of a
+//! cell edge (`edge_margin`); dropped points go to a sentinel cell instead of a branch. Then
+//! `apply` adds the block to the cells: groups of `GROUP` (4) points in the current run's cell are
 //! merged in registers, other points go straight to their cells. Per-frame flags and dirty blocks
 //! of 64 cells let `finish` fuse the frame's verdicts without visiting untouched cells.
 
