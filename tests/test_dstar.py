@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from dstar_reference import path_cost, shortest_cost
+from helpers import names, run_beside_python
 from offroad.eval import movingai
 from offroad.planner import (
     FREE,
@@ -27,15 +28,8 @@ from offroad.planner import (
     SearchStats,
     voxelize,
 )
-from threads import run_beside_python
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-
-
-def names(exc: BaseException, arg: str) -> bool:
-    """Whether the error names `arg` (see test_grid.names)."""
-    notes = getattr(exc, "__notes__", [])
-    return str(exc).startswith(arg) or any(f"'{arg}'" in n for n in notes)
 
 
 def grid_of(rows: list[str], cell_size: float = 1.0) -> OccupancyGrid:

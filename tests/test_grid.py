@@ -8,15 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from helpers import names
 from numpy_reference import ReferenceGrid, assert_same_state, voxelize_both
 from offroad.planner import FREE, MAX_CELLS, OCCUPIED, UNKNOWN, OccupancyGrid, voxelize
-
-
-def names(exc: BaseException, arg: str) -> bool:
-    """Whether the error names `arg`: its message starts with it, or (for scalar arguments that
-    pyo3 converts before our code runs) a note says "while processing 'arg'"."""
-    notes = getattr(exc, "__notes__", [])
-    return str(exc).startswith(arg) or any(f"'{arg}'" in n for n in notes)
 
 
 def test_constants() -> None:
@@ -330,3 +324,15 @@ def test_voxelize_needs_a_grid() -> None:
     with pytest.raises(TypeError) as info:
         voxelize(None, np.zeros((1, 3)), np.zeros(1, np.uint8))  # type: ignore[arg-type]
     assert names(info.value, "grid")
+
+
+def test_config_defaults_are_the_grids() -> None:
+    from offroad.config import GridConfig
+
+    made, default = GridConfig().new_grid(), OccupancyGrid()
+    assert (made.shape, made.cell_size, made.origin, made.update) == (
+        default.shape,
+        default.cell_size,
+        default.origin,
+        default.update,
+    )

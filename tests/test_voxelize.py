@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from helpers import run_beside_python
 from numpy_reference import (
     LOG_ODDS_MAX,
     LOG_ODDS_MIN,
@@ -20,7 +21,6 @@ from numpy_reference import (
     voxelize_both,
 )
 from offroad.planner import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, VoxelizeReport, voxelize
-from threads import run_beside_python
 
 SPECIALS = [math.nan, math.inf, -math.inf, 1e300, -1e300, 3e38, -3e38]
 

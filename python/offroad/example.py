@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from offroad.config import GridConfig
 from offroad.planner import FREE, OCCUPIED, UNKNOWN, OccupancyGrid, VoxelizeReport, voxelize
 
 # Where the camera stands by default: (x, y) in map metres and heading (rad, CCW from +x east).
@@ -251,7 +252,7 @@ def run_example(out_dir: Path | str = "out/example", seed: int = 0) -> ExampleRe
     """Simulates one camera frame, voxelises it into a default 600 x 600 grid and writes
     `grid.png` into `out_dir`."""
     points, labels = camera_cloud(seed)
-    grid = OccupancyGrid()
+    grid = GridConfig().new_grid()
     report = voxelize(grid, points, labels)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

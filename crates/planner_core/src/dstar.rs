@@ -39,7 +39,7 @@
 mod queue;
 
 use crate::error::{Error, NoPathReason, Result};
-use crate::grid::{OccupancyGrid, OCCUPIED, UNKNOWN};
+use crate::grid::{cell_index, OccupancyGrid, OCCUPIED, UNKNOWN};
 use queue::{less, Key, Queue};
 
 /// Options of [`DStarLite`].
@@ -317,7 +317,7 @@ impl DStarLite {
         self.sync_start();
         let mut changed = 0;
         for &[ix, iy] in cells {
-            let v = grid.values()[iy as usize * self.width + ix as usize];
+            let v = grid.get(ix, iy).expect("every cell was checked above");
             let p = self.padded(ix, iy);
             let new = class_of(v);
             if self.class[p] == new {
@@ -391,11 +391,7 @@ impl DStarLite {
     /// The padded index of `cell`, which must be inside the grid and not occupied.
     fn traversable(&self, cell: [i64; 2], arg: &'static str) -> Result<usize> {
         let [ix, iy] = cell;
-        if !(ix >= 0
-            && iy >= 0
-            && (ix as u64) < self.width as u64
-            && (iy as u64) < self.height as u64)
-        {
+        if cell_index(ix, iy, self.width, self.height).is_none() {
             return Err(Error::invalid(
                 arg,
                 format!(

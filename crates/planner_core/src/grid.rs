@@ -240,12 +240,7 @@ impl OccupancyGrid {
 
     /// Flat index of cell (ix, iy), or `None` outside the grid.
     pub fn index(&self, ix: i64, iy: i64) -> Option<usize> {
-        if ix >= 0 && iy >= 0 && (ix as u64) < self.width as u64 && (iy as u64) < self.height as u64
-        {
-            Some(iy as usize * self.width + ix as usize)
-        } else {
-            None
-        }
+        cell_index(ix, iy, self.width, self.height)
     }
 
     /// Value of cell (ix, iy), or `None` outside the grid.
@@ -369,6 +364,12 @@ fn filled<T: Clone>(n: usize, value: T) -> Result<Vec<T>> {
     })?;
     v.resize(n, value);
     Ok(v)
+}
+
+/// Row-major index of cell (ix, iy) in a `width` x `height` grid, or `None` outside it.
+pub fn cell_index(ix: i64, iy: i64, width: usize, height: usize) -> Option<usize> {
+    let inside = ix >= 0 && iy >= 0 && (ix as u64) < width as u64 && (iy as u64) < height as u64;
+    inside.then(|| iy as usize * width + ix as usize)
 }
 
 /// Whether `v` is one of the three cell values.

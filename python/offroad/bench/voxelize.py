@@ -13,8 +13,9 @@ import numpy as np
 from rich.table import Table
 
 from offroad.bench.numpy_baseline import VARIANTS, Geometry, Result
+from offroad.config import GridConfig
 from offroad.example import camera_cloud
-from offroad.planner import UNKNOWN, OccupancyGrid, VoxelizeReport, voxelize
+from offroad.planner import UNKNOWN, VoxelizeReport, voxelize
 
 CLOUDS = ("camera", "uniform")
 NOTE = (
@@ -86,9 +87,9 @@ def bench_cloud(kind: str, n: int, repeats: int, seed: int = 0) -> Row:
     points, labels = make_cloud(kind, n, seed)
     fresh = []
     for _ in range(max(3, min(repeats, 10))):
-        grid = OccupancyGrid()
+        grid = GridConfig().new_grid()
         fresh += timed(partial(voxelize, grid, points, labels), 1)
-    grid = OccupancyGrid()
+    grid = GridConfig().new_grid()
     first = voxelize(grid, points, labels)
     first_values = grid.to_array()
     second = voxelize(grid, points, labels)

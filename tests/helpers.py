@@ -1,4 +1,5 @@
-"""Test harness for GIL release: calls run in worker threads while another thread runs Python."""
+"""Helpers shared by the tests: whether an error names its argument, and a harness for checking
+that calls release the GIL."""
 
 from __future__ import annotations
 
@@ -7,6 +8,13 @@ from collections.abc import Callable
 from typing import TypeVar
 
 R = TypeVar("R")
+
+
+def names(exc: BaseException, arg: str) -> bool:
+    """Whether the error names `arg`: its message starts with it, or (for scalar arguments that
+    pyo3 converts before our code runs) a note says "while processing 'arg'"."""
+    notes = getattr(exc, "__notes__", [])
+    return str(exc).startswith(arg) or any(f"'{arg}'" in n for n in notes)
 
 
 def run_beside_python(calls: list[Callable[[], R]], repeats: int = 4) -> tuple[list[R], list[int]]:
