@@ -14,8 +14,8 @@
 //! 8 points at a time, prefetching the points ahead), and re-checks by exact f64 division the few
 //! points within a proven error margin of a cell edge (`edge_margin`); dropped points go to a
 //! sentinel cell instead of a branch. Then `apply` adds the block to the cells: groups of `GROUP`
-//! (4) points in the current run's cell are merged in registers, other points go straight to their
-//! cells.
+//! (4) points in the current run's cell are merged in registers (on AVX2, eight at a time first),
+//! other points go straight to their cells.
 //!
 //! When the cloud has at least one point per cell, a block whose sampled neighbouring points are
 //! mostly far apart (a scattered cloud, each of whose points would miss the cache) is instead
@@ -681,78 +681,27 @@ impl<'g> Frame<'g> {
     /// Adds the first `len` located points of `b` to their cells' evidence and frame flags
     /// (compiled for `isa`).
     fn apply(&mut self, isa: Isa, b: &Block, len: usize) {
-        match isa {
-            Isa::Generic => self.apply_generic(b, len),
-            // SAFETY: `Isa::detect` found AVX2 on this CPU (AVX-512 CPUs have it too).
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => unsafe { self.apply_avx2(b, len) },
-        }
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn apply_avx2(&mut self, b: &Block, len: usize) {
-        self.apply_generic(b, len);
-    }
-
-    #[inline(always)]
-    fn apply_generic(&mut self, b: &Block, len: usize) {
         self.report.dropped_nonfinite += b.nonfinite;
         self.report.points_used += b.used;
         self.report.dropped_outside += len - b.nonfinite - b.used;
-        if self.sorting && len > 1 {
-            // A sample of neighbouring pairs: mostly far apart means scattered.
-            let pairs = (1..len).step_by(SAMPLE_STEP);
-            let far = pairs
-                .clone()
-                .filter(|&k| b.cell[k].abs_diff(b.cell[k - 1]) > FAR)
-                .count();
-            if self.always || far * SCATTERED_DEN > pairs.len() * SCATTERED_NUM {
-                self.push_sorted(b, len);
-                return;
-            }
+        if self.sorting && len > 1 && (self.always || scattered(b, len)) {
+            self.push_sorted(b, len);
+            return;
         }
         let evidence = &mut self.grid.evidence[..];
         let bits = &mut self.grid.frame_bits[..];
-        let mut commit = |i: u32, z_min: f32, z_max: f32, count: u32, obstacle: u8| {
+        let commit = |i: u32, z_min: f32, z_max: f32, count: u32, obstacle: u8| {
             let i = i as usize;
             let e = &mut evidence[i];
             e.count = e.count.saturating_add(count);
             (e.neg_z_min, e.z_max) = (max(e.neg_z_min, -z_min), max(e.z_max, z_max));
             bits[i / FRAME_WORD] |= (1 | (obstacle as u64) << 32) << (i % FRAME_WORD);
         };
-        // Points go GROUP at a time. A group wholly in the current run's cell (the common case
-        // in an organised camera cloud, where neighbouring pixels share a cell) is merged into
-        // the run in registers; the run is written once, when it ends. Any other group's points
-        // go straight to their cells, with no branch per point (noisy far-field points, whose
-        // cells alternate, would mispredict it half the time).
-        let mut run = Run::new(b.cell[0]);
-        let mut k = 0;
-        while k + GROUP <= len {
-            let cells: &[u32; GROUP] = b.cell[k..k + GROUP].try_into().expect("GROUP cells");
-            let z: &[f32; GROUP] = b.z[k..k + GROUP].try_into().expect("GROUP z");
-            let ob: &[u8; GROUP] = b.obstacle[k..k + GROUP].try_into().expect("GROUP labels");
-            let same = (0..GROUP).fold(0u32, |m, j| m | (((cells[j] == run.cell) as u32) << j));
-            if same == (1 << GROUP) - 1 {
-                // Reduced apart from the run, so the run carries one dependency per group.
-                let lo = z.iter().fold(f32::INFINITY, |m, &v| min(m, v));
-                let hi = z.iter().fold(f32::NEG_INFINITY, |m, &v| max(m, v));
-                run.z_min = min(run.z_min, lo);
-                run.z_max = max(run.z_max, hi);
-                run.obstacle |= ob.iter().fold(0, |m, &o| m | o);
-                run.count += GROUP as u32;
-            } else {
-                run.commit(&mut commit);
-                for j in 0..GROUP {
-                    commit(cells[j], z[j], z[j], 1, ob[j]);
-                }
-                run = Run::new(cells[GROUP - 1]);
-            }
-            k += GROUP;
-        }
-        run.commit(&mut commit);
-        for k in k..len {
-            commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
+        match isa {
+            Isa::Generic => add_runs(b, len, commit),
+            // SAFETY: `Isa::detect` found AVX2 on this CPU (AVX-512 CPUs have it too).
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 | Isa::Avx512 => unsafe { add_runs_avx2(b, len, commit) },
         }
     }
 
@@ -935,6 +884,132 @@ impl Run {
             commit(self.cell, self.z_min, self.z_max, self.count, self.obstacle);
         }
     }
+
+    /// Adds points `k..k + GROUP` of `b`: merged into the run when all are in its cell, else
+    /// the run is committed, each point is committed, and a new run starts at the last one's cell.
+    #[inline(always)]
+    fn add_group(&mut self, b: &Block, k: usize, commit: &mut impl FnMut(u32, f32, f32, u32, u8)) {
+        let cells: &[u32; GROUP] = b.cell[k..k + GROUP].try_into().expect("GROUP cells");
+        let z: &[f32; GROUP] = b.z[k..k + GROUP].try_into().expect("GROUP z");
+        let ob: &[u8; GROUP] = b.obstacle[k..k + GROUP].try_into().expect("GROUP labels");
+        let same = (0..GROUP).fold(0u32, |m, j| m | (((cells[j] == self.cell) as u32) << j));
+        if same == (1 << GROUP) - 1 {
+            // Reduced apart from the run, so the run carries one dependency per group.
+            let lo = z.iter().fold(f32::INFINITY, |m, &v| min(m, v));
+            let hi = z.iter().fold(f32::NEG_INFINITY, |m, &v| max(m, v));
+            self.z_min = min(self.z_min, lo);
+            self.z_max = max(self.z_max, hi);
+            self.obstacle |= ob.iter().fold(0, |m, &o| m | o);
+            self.count += GROUP as u32;
+        } else {
+            self.commit(commit);
+            for j in 0..GROUP {
+                commit(cells[j], z[j], z[j], 1, ob[j]);
+            }
+            *self = Run::new(cells[GROUP - 1]);
+        }
+    }
+}
+
+/// Whether a block is scattered: more than SCATTERED_NUM/SCATTERED_DEN of a sample of its
+/// neighbouring pairs of points are far apart.
+fn scattered(b: &Block, len: usize) -> bool {
+    let pairs = (1..len).step_by(SAMPLE_STEP);
+    let far = pairs
+        .clone()
+        .filter(|&k| b.cell[k].abs_diff(b.cell[k - 1]) > FAR)
+        .count();
+    far * SCATTERED_DEN > pairs.len() * SCATTERED_NUM
+}
+
+/// Adds the first `len` points of `b` through `commit` (cell, lowest z, highest z, points, saw an
+/// obstacle). Points go GROUP at a time. A group wholly in the current run's cell (the common
+/// case in an organised camera cloud, where neighbouring pixels share a cell) is merged into the
+/// run in registers; the run is committed once, when it ends. Any other group's points are
+/// committed one by one, with no branch per point (noisy far-field points, whose cells
+/// alternate, would mispredict it half the time).
+#[inline(always)]
+fn add_runs(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u32, u8)) {
+    let mut run = Run::new(b.cell[0]);
+    let mut k = 0;
+    while k + GROUP <= len {
+        run.add_group(b, k, &mut commit);
+        k += GROUP;
+    }
+    run.commit(&mut commit);
+    for k in k..len {
+        commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
+    }
+}
+
+/// [`add_runs`], with eight points at a time checked against the run's cell in an AVX2 register
+/// first: when all eight are in it (about half the groups of a camera cloud), their z go into
+/// the run's eight-lane bounds, reduced only when the run meets another cell.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn add_runs_avx2(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u32, u8)) {
+    use std::arch::x86_64::*;
+    let fresh = || {
+        (
+            _mm256_set1_ps(f32::INFINITY),
+            _mm256_set1_ps(f32::NEG_INFINITY),
+            0u64,
+            0u32,
+        )
+    };
+    // Folds the lanes into the run: lowest and highest z, whether any label byte was set, count.
+    let fold = |run: &mut Run, (lo, hi, ob, n): (__m256, __m256, u64, u32)| {
+        let lo = _mm_min_ps(_mm256_castps256_ps128(lo), _mm256_extractf128_ps::<1>(lo));
+        let hi = _mm_max_ps(_mm256_castps256_ps128(hi), _mm256_extractf128_ps::<1>(hi));
+        let lo = _mm_min_ps(lo, _mm_movehl_ps(lo, lo));
+        let hi = _mm_max_ps(hi, _mm_movehl_ps(hi, hi));
+        let lo = _mm_min_ss(lo, _mm_shuffle_ps::<1>(lo, lo));
+        let hi = _mm_max_ss(hi, _mm_shuffle_ps::<1>(hi, hi));
+        run.z_min = min(run.z_min, _mm_cvtss_f32(lo));
+        run.z_max = max(run.z_max, _mm_cvtss_f32(hi));
+        run.obstacle |= (ob != 0) as u8;
+        run.count += n;
+    };
+    let mut run = Run::new(b.cell[0]);
+    let mut lanes = fresh();
+    let mut cell = _mm256_set1_epi32(run.cell as i32);
+    let mut k = 0;
+    while k + 2 * GROUP <= len {
+        // SAFETY: k + 8 <= len <= BLOCK elements of each array, read unaligned.
+        let (c, z, ob) = unsafe {
+            (
+                _mm256_loadu_si256(b.cell.as_ptr().add(k).cast()),
+                _mm256_loadu_ps(b.z.as_ptr().add(k)),
+                b.obstacle.as_ptr().add(k).cast::<u64>().read_unaligned(),
+            )
+        };
+        if _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(c, cell))) == 0xff {
+            lanes = (
+                _mm256_min_ps(lanes.0, z),
+                _mm256_max_ps(lanes.1, z),
+                lanes.2 | ob,
+                lanes.3 + 8,
+            );
+        } else {
+            if lanes.3 > 0 {
+                fold(&mut run, lanes);
+                lanes = fresh();
+            }
+            run.add_group(b, k, &mut commit);
+            run.add_group(b, k + GROUP, &mut commit);
+            cell = _mm256_set1_epi32(run.cell as i32);
+        }
+        k += 2 * GROUP;
+    }
+    fold(&mut run, lanes);
+    while k + GROUP <= len {
+        run.add_group(b, k, &mut commit);
+        k += GROUP;
+    }
+    run.commit(&mut commit);
+    for k in k..len {
+        commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
+    }
 }
 
 /// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule
@@ -1098,6 +1173,36 @@ mod tests {
                 let want = reference_heights(&grid, &all_points);
                 let got: Vec<_> = (0..want.len()).map(|i| grid.height_evidence(i)).collect();
                 prop_assert_eq!(got, want);
+            }
+        }
+
+        #[test]
+        fn runs_equal_reference(
+            runs in prop::collection::vec(
+                ((0u32..12, 0u32..10), 1usize..24, 0u8..2, prop::collection::vec(-2.0f32..2.0, 24)),
+                1..250),
+        ) {
+            // Runs of points in one cell, as a camera cloud has them, over several blocks: the
+            // run-merging paths (eight at a time, four at a time, point by point) all get used.
+            let mut pts = Vec::new();
+            let mut labels = Vec::new();
+            for ((cx, cy), len, label, zs) in &runs {
+                for z in &zs[..*len] {
+                    pts.push([(*cx as f32 * 0.5 + 0.25) as f64, (*cy as f32 * 0.5 + 0.25) as f64, *z as f64]);
+                    labels.push(*label);
+                }
+            }
+            for isa in isas() {
+                let mut grid = OccupancyGrid::new(12, 10, 0.5, [0.0, 0.0], UpdateRule::Latest).unwrap();
+                let (want, used, _, _) = reference(&grid, &pts, &labels);
+                let flat: Vec<f32> = pts.iter().flatten().map(|&c| c as f32).collect();
+                let p = Array2::from_shape_vec((pts.len(), 3), flat).unwrap();
+                let report = voxelize_on(isa, Bucketing::Auto, &mut grid, p.view(), Array1::from_vec(labels.clone()).view()).unwrap();
+                prop_assert_eq!(grid.values(), &want[..], "{:?}", isa);
+                prop_assert_eq!(report.points_used, used);
+                let heights = reference_heights(&grid, &pts);
+                let got: Vec<_> = (0..heights.len()).map(|i| grid.height_evidence(i)).collect();
+                prop_assert_eq!(got, heights, "{:?}", isa);
             }
         }
 
