@@ -1,4 +1,5 @@
-"""The `offroad` command line: the worked example and the benchmarks."""
+"""The `offroad` command line: the closed-loop demo, the worked example, evaluations and the
+benchmarks."""
 
 from __future__ import annotations
 
@@ -32,6 +33,86 @@ class CloudChoice(str, Enum):
     camera = "camera"
     uniform = "uniform"
     both = "both"
+
+
+@app.command()
+def demo(
+    out: Annotated[
+        Path, typer.Option(help="Folder for the pictures, animation and metrics.")
+    ] = Path("out/demo"),
+    scenario: Annotated[
+        str, typer.Option(help="trail-north, trail-east, ditch, bypass-north or short.")
+    ] = "trail-north",
+    reasoner: Annotated[
+        str, typer.Option(help="'oracle', 'heuristic', 'openai:MODEL[@BASE_URL]', or a chain.")
+    ] = "oracle",
+    segmenter: Annotated[
+        str, typer.Option(help="'classical' or 'sam2:CHECKPOINT[:CONFIG]'.")
+    ] = "classical",
+    seed: Annotated[int, typer.Option(min=0, help="Seed of the world and the sensor noise.")] = 0,
+) -> None:
+    """Drive the simulated vehicle from a scenario's start to its goal with the whole stack
+    (segmentation, reasoner, mapping, D* Lite, Hybrid A*, Stanley + PID) and write the world,
+    the grid, an animation and the metrics."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from offroad.demo import run_demo
+    from offroad.navigation import Navigator
+
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[status]}"),
+        TimeElapsedColumn(),
+        console=console,
+    ) as progress:
+        task = progress.add_task(scenario, total=None, status="")
+        start: list[float] = []
+
+        def on_step(nav: Navigator) -> None:
+            if nav.steps % 20:
+                return
+            d = nav.goal_distance()
+            if not start:
+                start.append(d)
+            progress.update(
+                task,
+                total=start[0],
+                completed=max(0.0, start[0] - d),
+                status=f"t {nav.t:5.1f} s  {d:5.1f} m to go  {nav.reasoner_calls} reasoner calls",
+            )
+
+        try:
+            outputs = run_demo(out, scenario, reasoner, segmenter, seed, on_step=on_step)
+        except ValueError as e:
+            console.print(f"error: {e}", highlight=False)
+            raise typer.Exit(2) from None
+    m = outputs.result.metrics()
+    t = Table(title=f"offroad demo: {scenario}, reasoner {m['reasoner']}")
+    t.add_column("metric")
+    t.add_column("value", justify="right")
+    for key in (
+        "reached",
+        "reason",
+        "sim_time_s",
+        "wall_time_s",
+        "distance_m",
+        "perception_ticks",
+        "reasoner_calls",
+        "hazard_cells",
+        "faults",
+        "peak_rss_mb",
+    ):
+        t.add_row(key, str(m[key]))
+    stages = m["stages"]
+    assert isinstance(stages, dict)
+    for k, v in stages.items():
+        t.add_row(f"{k} (mean / max ms)", f"{v['mean_ms']:.1f} / {v['max_ms']:.1f}")
+    console.print(t)
+    for path in (outputs.world_png, outputs.grid_png, outputs.animation, outputs.metrics):
+        console.print(f"wrote {path}", highlight=False)
+    if not outputs.result.reached:
+        raise typer.Exit(1)
 
 
 @app.command()
@@ -219,6 +300,47 @@ def bench_segment(
     console.print(bench.table(rows))
     for line in bench.verdicts(rows):
         console.print(line, highlight=False)
+
+
+@bench_app.command("reach")
+def bench_reach(
+    runs: Annotated[int, typer.Option(min=1, help="Runs (seeds) per scenario and reasoner.")] = 5,
+    reasoner: Annotated[
+        list[str] | None, typer.Option(help="Reasoner specs to compare (repeatable).")
+    ] = None,
+    scenario: Annotated[
+        list[str] | None, typer.Option(help="Scenarios (repeatable) [default: the suite].")
+    ] = None,
+    workers: Annotated[int | None, typer.Option(min=1, help="Processes [default: cores].")] = None,
+    out: Annotated[Path, typer.Option(help="Folder for reach.md and reach.json.")] = Path(
+        "out/reach"
+    ),
+) -> None:
+    """The paper's reachability table: success rate and mean time per start and goal."""
+    from offroad.bench.reach import SUITE, markdown, run_suite, table, write
+
+    scenarios = scenario or list(SUITE)
+    reasoners = reasoner or ["oracle"]
+    total = len(scenarios) * len(reasoners) * runs
+
+    def done(s: object) -> None:
+        console.print(
+            f"{s.scenario} {s.reasoner} seed {s.seed}: "  # type: ignore[attr-defined]
+            f"{'reached' if s.reached else s.reason} in {s.sim_time:.1f} s "  # type: ignore[attr-defined]
+            f"(wall {s.wall_time:.1f} s)",  # type: ignore[attr-defined]
+            highlight=False,
+        )
+
+    console.print(f"{total} runs in {workers or 'all'} processes", highlight=False)
+    try:
+        summaries = run_suite(scenarios, reasoners, runs, workers, done)
+    except ValueError as e:
+        console.print(f"error: {e}", highlight=False)
+        raise typer.Exit(2) from None
+    rows = table(summaries)
+    write(rows, summaries, out)
+    console.print(markdown(rows), highlight=False)
+    console.print(f"wrote {out / 'reach.md'} and {out / 'reach.json'}", highlight=False)
 
 
 @bench_app.command("voxelize")

@@ -32,3 +32,49 @@ class PerceptionConfig:
     tau_area: float = 10_000  # pixels on a 1280 x 720 frame, scaled with the image's area
     first_id: int = 1  # the number drawn on the first mask
     tracker_reset: int = 20  # frames between clearings of the tracker's memory
+
+
+@dataclass(frozen=True)
+class NavConfig:
+    """The closed loop (`offroad.navigation`): rates, speeds, when a run ends, faults."""
+
+    dt: float = 0.05  # seconds per control step (20 Hz)
+    perception_every: int = 4  # control steps per perception, mapping and planning tick (5 Hz)
+    cruise_speed: float = 4.0  # m/s
+    goal_tolerance: float = 2.0  # metres from the goal that count as reached
+    max_time: float = 180.0  # simulated seconds before a run is given up
+    stall_time: float = 25.0  # seconds without `stall_progress` metres of progress: failure
+    stall_progress: float = 1.0  # metres
+    map_range: float = 25.0  # metres: farther points are not mapped (stereo range noise)
+    local_window: float = 30.0  # metres: Hybrid A*'s square window along the global path
+    local_time_limit: float = 0.25  # seconds per Hybrid A* search
+    fault_slowdown: float = 0.5  # speed factor while perception is failing
+    fault_stop_after: float = 3.0  # seconds of failing perception before the vehicle stops
+    geometry: bool = True  # the geometric check (steps, walls, ditches) on top of the labels
+    prompt: str = "specific-mnp-collage"  # the VLM prompt (offroad.vlm.prompts)
+    task: str = "open trail"  # what the prompt asks for
+
+    def __post_init__(self) -> None:
+        for name in (
+            "dt",
+            "cruise_speed",
+            "goal_tolerance",
+            "max_time",
+            "stall_time",
+            "stall_progress",
+            "map_range",
+            "local_window",
+            "local_time_limit",
+            "fault_stop_after",
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and v > 0 and v < float("inf")):
+                raise ValueError(f"{name}: expected a positive number, got {v!r}")
+        if not (isinstance(self.perception_every, int) and self.perception_every >= 1):
+            raise ValueError(
+                f"perception_every: expected a positive integer, got {self.perception_every!r}"
+            )
+        if not (0.0 <= self.fault_slowdown <= 1.0):
+            raise ValueError(
+                f"fault_slowdown: expected a fraction in [0, 1], got {self.fault_slowdown!r}"
+            )

@@ -1,15 +1,18 @@
-"""Grid helpers for planning: `inflated` grows obstacles by a radius, so that a planner for a
-point (D* Lite) keeps the clearance a vehicle needs."""
+"""From frames to the map: `Mapper` voxelises labelled point clouds into the occupancy grid,
+adds what the `GeometryCheck` finds (steps, walls and ditches the labels miss) and keeps the
+inflated planning grid D* Lite plans on; `inflated` grows obstacles by a radius, so that a
+planner for a point (D* Lite) keeps the clearance a vehicle needs."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from offroad.planner import OCCUPIED, OccupancyGrid
+from offroad.planner import OCCUPIED, OccupancyGrid, VoxelizeReport, voxelize
 
 
 def inflated(
@@ -39,3 +42,117 @@ def inflated(
             raise ValueError(f"keep: cell ({ix}, {iy}) is outside the {w} x {h} grid")
         out[iy, ix] = cells[iy, ix]
     return OccupancyGrid.from_array(out, grid.cell_size, grid.origin, update=grid.update)
+
+
+@dataclass(frozen=True)
+class GeometryCheck:
+    """Which cells the vehicle cannot take whatever the reasoner says, from the points' heights
+    (the grid's per-cell lowest and highest z over every frame): a cell is a hazard when its
+    points spread over more than `max_spread` metres (a wall, a rock's side, a ditch's wall), or
+    when its lowest point lies more than `max_step` above or below a neighbour's (a step, a
+    ditch's rim or floor). Cells with fewer than `min_points` points are not judged."""
+
+    max_step: float = 0.2  # metres between 8-neighbours' lowest points
+    max_spread: float = 0.3  # metres between a cell's lowest and highest point
+    min_points: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("max_step", "max_spread"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a positive number of metres, got {v!r}")
+        if not (isinstance(self.min_points, int) and self.min_points >= 1):
+            raise ValueError(f"min_points: expected a positive integer, got {self.min_points!r}")
+
+    def hazards(self, grid: OccupancyGrid) -> np.ndarray:
+        """The hazard cells of `grid`, as an (H, W) bool array indexed [iy, ix]."""
+        lo, hi, count = grid.height_stats()
+        seen = count >= self.min_points
+        spread = seen & (np.nan_to_num(hi - lo) > self.max_spread)
+        ring = np.ones((3, 3), np.uint8)
+        up = cv2.dilate(np.where(seen, lo, -np.inf).astype(np.float32), ring)
+        down = cv2.erode(np.where(seen, lo, np.inf).astype(np.float32), ring)
+        with np.errstate(invalid="ignore"):
+            step = seen & ((up - lo > self.max_step) | (lo - down > self.max_step))
+        return spread | step
+
+
+@dataclass
+class MapUpdate:
+    """What one frame did to the map: the voxeliser's report, the hazard cells the geometric
+    check added (occupied although labelled drivable), and the planning grid's changed cells."""
+
+    report: VoxelizeReport
+    hazards_added: int
+    planning_changed: np.ndarray  # (M, 2) int64 (ix, iy)
+
+
+class Mapper:
+    """The map of one run: the occupancy `grid` the frames are voxelised into (which Hybrid A*
+    plans on, with the vehicle's exact footprint) and the `planning` grid, the same with
+    obstacles grown by `inflate` metres (half the vehicle's width), which D* Lite plans on and
+    which is kept up to date in place, so that a D* Lite built on it only needs the changed
+    cells. `keep` cells (the vehicle's and the goal's) are never grown over."""
+
+    def __init__(
+        self,
+        grid: OccupancyGrid,
+        inflate: float,
+        geometry: GeometryCheck | None = None,
+        map_range: float = 25.0,
+    ):
+        if not (isinstance(map_range, int | float) and math.isfinite(map_range) and map_range > 0):
+            raise ValueError(f"map_range: expected a positive number of metres, got {map_range!r}")
+        self.grid = grid
+        self.inflate = inflate
+        self.geometry = geometry
+        self.map_range = float(map_range)
+        self.planning = inflated(grid, inflate)
+        self.hazard_cells = 0
+
+    def planning_array(self, keep: Iterable[Iterable[int]] = ()) -> np.ndarray:
+        return inflated(self.grid, self.inflate, keep).to_array()
+
+    def refresh_planning(self, keep: Iterable[Iterable[int]] = ()) -> np.ndarray:
+        """Brings the planning grid up to date with the map (and `keep`); returns the cells
+        whose value changed, (M, 2) int64 (ix, iy)."""
+        want = self.planning_array(keep)
+        have = self.planning.to_array()
+        changed = []
+        for value in np.unique(want[want != have]):
+            iy, ix = np.nonzero((want != have) & (want == value))
+            changed.append(self.planning.set_cells(np.column_stack([ix, iy]), int(value)))
+        if not changed:
+            return np.zeros((0, 2), np.int64)
+        return np.concatenate(changed)
+
+    def add_frame(
+        self,
+        points: np.ndarray,
+        drivable: np.ndarray,
+        origin: tuple[float, float],
+        keep: Iterable[Iterable[int]] = (),
+    ) -> MapUpdate:
+        """Voxelises a frame's pixel-aligned `points` ((H, W, 3) map frame, NaN where none)
+        labelled by the `drivable` mask ((H, W) bool), keeping the points within `map_range` of
+        `origin` (the camera's x, y); marks the geometric check's hazards occupied; refreshes
+        the planning grid."""
+        if points.ndim != 3 or points.shape[2] != 3:
+            raise ValueError(f"points: expected an (H, W, 3) array, got shape {points.shape}")
+        if drivable.shape != points.shape[:2]:
+            raise ValueError(
+                f"drivable: expected a mask of shape {points.shape[:2]}, got {drivable.shape}"
+            )
+        flat = points.reshape(-1, 3).astype(np.float32, copy=True)
+        far = np.hypot(flat[:, 0] - origin[0], flat[:, 1] - origin[1]) > self.map_range
+        flat[far] = np.nan
+        labels = (~drivable.reshape(-1)).astype(np.uint8)
+        report = voxelize(self.grid, flat, labels)
+        added = 0
+        if self.geometry is not None:
+            hazard = self.geometry.hazards(self.grid)
+            cells = self.grid.to_array()
+            iy, ix = np.nonzero(hazard & (cells != OCCUPIED))
+            added = len(self.grid.set_cells(np.column_stack([ix, iy]), OCCUPIED))
+            self.hazard_cells = int(hazard.sum())
+        return MapUpdate(report, added, self.refresh_planning(keep))

@@ -346,6 +346,7 @@ def _end(line: np.ndarray, back: float) -> np.ndarray:
 
 
 SCENARIOS = ("trail-north", "trail-east", "ditch", "bypass-north", "short")
+DITCH_SCENARIOS = frozenset({"ditch"})  # the scenarios whose world has the ditch
 
 
 def scenario(name: str, world: World) -> Scenario:
@@ -369,3 +370,12 @@ def scenario(name: str, world: World) -> Scenario:
     if name == "short":
         return Scenario(name, pose(_on(a, 8.0)), pose(_on(a, 38.0)))
     raise ValueError(f"scenario: expected one of {', '.join(SCENARIOS)}, got {name!r}")
+
+
+def build(name: str, seed: int = 0) -> tuple[World, Scenario]:
+    """The world of `seed` for scenario `name` (with the ditch where the scenario needs it) and
+    the scenario."""
+    if name not in SCENARIOS:
+        raise ValueError(f"scenario: expected one of {', '.join(SCENARIOS)}, got {name!r}")
+    world = make_world(seed, ditch=name in DITCH_SCENARIOS)
+    return world, scenario(name, world)

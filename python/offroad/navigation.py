@@ -1,0 +1,476 @@
+"""The closed loop: one simulated run from a scenario's start to its goal, tick by tick.
+
+Every control step (`NavConfig.dt`) the Stanley and PID controllers steer the kinematic bicycle
+along the current local trajectory. Every `perception_every` steps, one perception tick:
+
+    camera frame -> segmentation -> tracker (or, when the track is lost, the reasoner) ->
+    drivable mask -> points labelled -> voxelize + geometric check -> planning grid's changed
+    cells -> D* Lite update, move start, replan -> Hybrid A* along the global path -> the
+    trajectory to the controllers.
+
+Faults never end a run by themselves: a reasoner that raises, times out or finds nothing, or a
+frame with no points, leaves the last good map and mask in place; the vehicle slows to
+`fault_slowdown` of its speed and stops if the fault lasts `fault_stop_after` seconds, and
+goes on when perception recovers. No global path stops the vehicle until one appears. A run
+ends when the goal is reached, the vehicle touches a hazard (rock, trunk, water, ditch), it
+makes no progress for `stall_time`, or `max_time` passes. Each stage's time is recorded.
+"""
+
+from __future__ import annotations
+
+import math
+import resource
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from offroad.config import GridConfig, NavConfig, PerceptionConfig
+from offroad.control import PathFollower
+from offroad.mapping import GeometryCheck, Mapper
+from offroad.perception.pipeline import Segmentation, segment_frame
+from offroad.perception.segmenters import Segmenter
+from offroad.perception.tracking import DrivableTracker, Propagator, make_propagator
+from offroad.planner import DStarLite, HybridAStar, NoPathError, VehicleParams
+from offroad.sim.camera import CameraParams, Frame, render
+from offroad.sim.vehicle import BicycleParams, VehicleState, step
+from offroad.sim.world import Scenario, World
+from offroad.vlm.ask import ask
+from offroad.vlm.reasoners import Reasoner
+
+
+class PerceptionFault(Exception):
+    """The reasoner gave no usable answer (it raised, or its answer names a failure)."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Something that went wrong during a run, at simulated time `t`."""
+
+    t: float
+    kind: str  # "reasoner", "no points", "no global path", "no local plan"
+    message: str
+
+
+@dataclass
+class Snapshot:
+    """What one perception tick saw and decided, for pictures and animations."""
+
+    t: float
+    pose: tuple[float, float, float]
+    frame: Frame
+    segmentation: Segmentation | None
+    drivable: np.ndarray
+    asked: bool
+    global_path: np.ndarray | None  # (K, 2) cells
+    local: np.ndarray | None  # (K, 4) trajectory
+
+
+@dataclass
+class RunResult:
+    """The outcome of a run and what it measured."""
+
+    scenario: str
+    reasoner: str
+    seed: int
+    reached: bool
+    reason: str
+    sim_time: float
+    wall_time: float
+    distance: float
+    perception_ticks: int
+    reasoner_calls: int
+    tracker_resets: int
+    hazard_cells: int
+    faults: list[Fault]
+    stage_seconds: dict[str, list[float]]
+    track: np.ndarray  # (T, 5): t, x, y, heading, speed
+    peak_rss_mb: float
+    final_distance: float
+
+    def metrics(self) -> dict[str, object]:
+        """The run as JSON-ready numbers: outcome, time, distance, calls, faults, timings."""
+        stages = {
+            k: {
+                "mean_ms": 1e3 * float(np.mean(v)) if v else 0.0,
+                "max_ms": 1e3 * float(np.max(v)) if v else 0.0,
+                "calls": len(v),
+            }
+            for k, v in self.stage_seconds.items()
+        }
+        kinds: dict[str, int] = {}
+        for f in self.faults:
+            kinds[f.kind] = kinds.get(f.kind, 0) + 1
+        return {
+            "scenario": self.scenario,
+            "reasoner": self.reasoner,
+            "seed": self.seed,
+            "reached": self.reached,
+            "reason": self.reason,
+            "sim_time_s": round(self.sim_time, 3),
+            "wall_time_s": round(self.wall_time, 3),
+            "distance_m": round(self.distance, 3),
+            "final_distance_to_goal_m": round(self.final_distance, 3),
+            "perception_ticks": self.perception_ticks,
+            "reasoner_calls": self.reasoner_calls,
+            "tracker_resets": self.tracker_resets,
+            "hazard_cells": self.hazard_cells,
+            "faults": kinds,
+            "first_faults": [f.__dict__ for f in self.faults[:20]],
+            "stages": stages,
+            "peak_rss_mb": round(self.peak_rss_mb, 1),
+        }
+
+
+def footprint_points(vehicle: VehicleParams, spacing: float = 0.2) -> np.ndarray:
+    """Points covering the vehicle's rectangle in its rear-axle frame, (P, 2)."""
+    xs = np.linspace(
+        -vehicle.rear_overhang,
+        vehicle.length - vehicle.rear_overhang,
+        max(2, math.ceil(vehicle.length / spacing) + 1),
+    )
+    ys = np.linspace(
+        -vehicle.width / 2, vehicle.width / 2, max(2, math.ceil(vehicle.width / spacing) + 1)
+    )
+    return np.array([(x, y) for x in xs for y in ys])
+
+
+class Navigator:
+    """One run of the loop in `world` for `scenario`, with `segmenter` and `reasoner`.
+
+    `step()` advances one control step; `run()` steps until the run ends. `snapshots` keeps a
+    `Snapshot` of every `record_every`-th perception tick (0: none)."""
+
+    def __init__(
+        self,
+        world: World,
+        scenario: Scenario,
+        segmenter: Segmenter,
+        reasoner: Reasoner,
+        *,
+        config: NavConfig | None = None,
+        camera: CameraParams | None = None,
+        vehicle: VehicleParams | None = None,
+        perception: PerceptionConfig | None = None,
+        propagator: Propagator | None = None,
+        seed: int = 0,
+        record_every: int = 0,
+    ):
+        self.world, self.scenario = world, scenario
+        self.segmenter, self.reasoner = segmenter, reasoner
+        self.config = cfg = config or NavConfig()
+        self.camera = camera or CameraParams()
+        self.vehicle = vehicle or VehicleParams()
+        self.perception = perception or PerceptionConfig()
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.record_every = record_every
+        self.bicycle = BicycleParams.from_vehicle(
+            self.vehicle, dt=cfg.dt, max_speed=cfg.cruise_speed
+        )
+        self.grid = GridConfig().new_grid()
+        self.mapper = Mapper(
+            self.grid,
+            self.vehicle.width / 2,
+            GeometryCheck() if cfg.geometry else None,
+            cfg.map_range,
+        )
+        self.tracker = DrivableTracker(
+            propagator or make_propagator("classical", segmenter),
+            reset_every=self.perception.tracker_reset,
+        )
+        self.local_planner = HybridAStar(self.vehicle, time_limit=cfg.local_time_limit)
+        self.follower = PathFollower(self.bicycle)
+        self.state = VehicleState(*scenario.start, speed=0.0, steer=0.0)
+        self.goal_cell = tuple(
+            int(v) for v in self.grid.world_to_cells(np.array([scenario.goal[:2]]))[0]
+        )
+        self.dstar: DStarLite | None = None
+        self.global_path: np.ndarray | None = None
+        self.trajectory: np.ndarray | None = None
+        self.drivable: np.ndarray | None = None
+        self.last_segmentation: Segmentation | None = None
+        self.t = 0.0
+        self.steps = 0
+        self.distance = 0.0
+        self.faults: list[Fault] = []
+        self.fault_since: float | None = None
+        self.stage_seconds: dict[str, list[float]] = {
+            k: []
+            for k in ("render", "segment", "reason", "track", "map", "global", "local", "control")
+        }
+        self.snapshots: list[Snapshot] = []
+        self.track: list[tuple[float, float, float, float, float]] = []
+        self.best_distance = self.goal_distance()
+        self.best_time = 0.0
+        self.outcome: tuple[bool, str] | None = None
+        self.perception_ticks = 0
+        self.reasoner_calls = 0
+        offsets = footprint_points(self.vehicle)
+        self._footprint = offsets
+
+    # -- helpers ---------------------------------------------------------------------------
+
+    def goal_distance(self) -> float:
+        return math.hypot(
+            self.state.x - self.scenario.goal[0], self.state.y - self.scenario.goal[1]
+        )
+
+    def _timed(self, stage: str, t0: float) -> None:
+        self.stage_seconds[stage].append(time.perf_counter() - t0)
+
+    def _fault(self, kind: str, message: str) -> None:
+        self.faults.append(Fault(round(self.t, 3), kind, message))
+        if self.fault_since is None:
+            self.fault_since = self.t
+
+    def centre_cell(self) -> tuple[int, int]:
+        """The grid cell of the vehicle's centre (the point D* Lite plans for)."""
+        v, s = self.vehicle, self.state
+        a = v.length / 2 - v.rear_overhang
+        c = np.array([[s.x + a * math.cos(s.heading), s.y + a * math.sin(s.heading)]])
+        ix, iy = self.grid.world_to_cells(c)[0]
+        w, h = self.grid.shape[1], self.grid.shape[0]
+        return int(np.clip(ix, 0, w - 1)), int(np.clip(iy, 0, h - 1))
+
+    def _keep(self) -> list[tuple[int, int]]:
+        """The cells inflation must not cover: a disc around the vehicle, and the goal."""
+        cx, cy = self.centre_cell()
+        r = int(math.ceil(self.vehicle.width / 2 / self.grid.cell_size))
+        h, w = self.grid.shape
+        disc = [
+            (cx + dx, cy + dy)
+            for dx in range(-r, r + 1)
+            for dy in range(-r, r + 1)
+            if dx * dx + dy * dy <= r * r and 0 <= cx + dx < w and 0 <= cy + dy < h
+        ]
+        return [*disc, self.goal_cell]
+
+    def _hazard_hit(self) -> bool:
+        s = self.state
+        c, sn = math.cos(s.heading), math.sin(s.heading)
+        p = self._footprint
+        x = s.x + c * p[:, 0] - sn * p[:, 1]
+        y = s.y + sn * p[:, 0] + c * p[:, 1]
+        return bool(self.world.hazard_at(x, y).any())
+
+    # -- the perception tick ----------------------------------------------------------------
+
+    def _reason(self, rgb: np.ndarray, frame: Frame, seg: Segmentation) -> np.ndarray:
+        t0 = time.perf_counter()
+        try:
+            answer = ask(
+                self.reasoner,
+                rgb,
+                seg,
+                self.config.prompt,
+                task=self.config.task,
+                points=frame.points,
+                labels=frame.drivable,
+            )
+        except Exception as e:  # a backend that raises is a fault, never a crash
+            raise PerceptionFault(f"{type(e).__name__}: {e}") from e
+        finally:
+            self._timed("reason", t0)
+        if answer.failure is not None:
+            raise PerceptionFault(answer.failure)
+        return answer.mask
+
+    def perceive(self) -> None:
+        """One perception tick: frame, mask, map, global and local plans."""
+        self.perception_ticks += 1
+        t0 = time.perf_counter()
+        frame = render(self.world, self.state.pose, self.camera, self.rng)
+        self._timed("render", t0)
+        recording = self.record_every > 0 and (self.perception_ticks - 1) % self.record_every == 0
+        seg: Segmentation | None = None
+
+        def segmentation() -> Segmentation:
+            nonlocal seg
+            if seg is None:
+                t1 = time.perf_counter()
+                seg = segment_frame(self.segmenter, frame.rgb, self.perception)
+                self._timed("segment", t1)
+            return seg
+
+        asked = False
+        ok = True
+        t0 = time.perf_counter()
+        try:
+            if self.tracker.frames > 0 and self.drivable is None:
+                # The first frames' reasoner calls all failed: start the track again.
+                self.tracker = DrivableTracker(
+                    self.tracker.propagator, reset_every=self.perception.tracker_reset
+                )
+
+            def ask_reasoner(image: np.ndarray) -> np.ndarray:
+                nonlocal asked
+                asked = True
+                self.reasoner_calls += 1
+                return self._reason(image, frame, segmentation())
+
+            step_ = self.tracker.update(frame.rgb, ask_reasoner)
+            self.drivable = step_.mask
+        except PerceptionFault as e:
+            ok = False
+            self._fault("reasoner", str(e))
+            if self.tracker.reasoner_calls == 0:
+                self.drivable = None  # nothing good yet: start the track over next tick
+        self._timed("track", t0)
+        if asked:
+            self.last_segmentation = seg
+        if recording and seg is None:
+            segmentation()
+
+        if ok and self.drivable is not None:
+            if not np.isfinite(frame.points).any():
+                ok = False
+                self._fault("no points", "the frame has no returns")
+            else:
+                t0 = time.perf_counter()
+                self.mapper.add_frame(
+                    frame.points, self.drivable, self.state.pose[:2], keep=self._keep()
+                )
+                self._timed("map", t0)
+        if ok:
+            self.fault_since = None
+        self.plan()
+        if recording:
+            self.snapshots.append(
+                Snapshot(
+                    self.t,
+                    self.state.pose,
+                    frame,
+                    seg,
+                    self.drivable
+                    if self.drivable is not None
+                    else np.zeros(frame.labels.shape, bool),
+                    asked,
+                    None if self.global_path is None else self.global_path.copy(),
+                    None if self.trajectory is None else self.trajectory.copy(),
+                )
+            )
+
+    def plan(self) -> None:
+        """Repairs the global path (D* Lite on the planning grid) and plans the local trajectory
+        along it (Hybrid A* on the map)."""
+        t0 = time.perf_counter()
+        start = self.centre_cell()
+        changed = self.mapper.refresh_planning(self._keep())
+        try:
+            if self.dstar is None:
+                self.dstar = DStarLite(self.mapper.planning, start, self.goal_cell)
+            else:
+                self.dstar.update(changed)
+                self.dstar.move_start(start)
+            self.global_path = self.dstar.plan().cells
+        except (NoPathError, ValueError) as e:
+            self.global_path = None
+            self._fault("no global path", str(e))
+        self._timed("global", t0)
+        if self.global_path is None:
+            self.trajectory = None
+            self.follower.stop()
+            return
+        t0 = time.perf_counter()
+        try:
+            local = self.local_planner.plan_along(
+                self.grid, self.state.pose, self.global_path, window=self.config.local_window
+            )
+            self.trajectory = local.trajectory
+        except NoPathError as e:
+            self._fault("no local plan", str(e))
+            self.trajectory = self._path_as_trajectory(self.global_path)
+        self._timed("local", t0)
+        self.follower.set_path(self.trajectory)
+
+    def _path_as_trajectory(self, cells: np.ndarray) -> np.ndarray:
+        """The global path's first stretch as a forward trajectory (the fallback)."""
+        xy = self.grid.cells_to_world(
+            cells[: max(2, int(self.config.local_window / self.grid.cell_size))]
+        )
+        if len(xy) < 2:
+            xy = np.vstack([np.array(self.state.pose[:2]), xy[-1:]])
+        d = np.diff(xy, axis=0)
+        heading = np.arctan2(d[:, 1], d[:, 0])
+        heading = np.append(heading, heading[-1])
+        return np.column_stack([xy, heading, np.ones(len(xy))])
+
+    # -- the control step -----------------------------------------------------------------
+
+    def step(self) -> bool:
+        """One control step (and a perception tick when due). False once the run has ended."""
+        if self.outcome is not None:
+            return False
+        cfg = self.config
+        if self.steps % cfg.perception_every == 0:
+            self.perceive()
+        t0 = time.perf_counter()
+        limit = cfg.cruise_speed
+        if self.fault_since is not None:
+            limit *= cfg.fault_slowdown
+            if self.t - self.fault_since >= cfg.fault_stop_after:
+                limit = 0.0
+        if self.trajectory is None:
+            limit = 0.0
+        steer, accel, _info = self.follower.command(self.state, max_speed=limit)
+        before = self.state
+        self.state = step(self.state, steer, accel, self.bicycle)
+        self._timed("control", t0)
+        self.distance += math.hypot(self.state.x - before.x, self.state.y - before.y)
+        self.t += cfg.dt
+        self.steps += 1
+        self.track.append(
+            (self.t, self.state.x, self.state.y, self.state.heading, self.state.speed)
+        )
+        self._judge()
+        return self.outcome is None
+
+    def _judge(self) -> None:
+        cfg = self.config
+        d = self.goal_distance()
+        if d <= cfg.goal_tolerance:
+            self.outcome = (True, "reached the goal")
+        elif self._hazard_hit():
+            self.outcome = (False, f"hit a hazard at ({self.state.x:.1f}, {self.state.y:.1f})")
+        elif not self.world.inside(self.state.x, self.state.y, 1.0):
+            self.outcome = (False, "left the world")
+        elif self.t >= cfg.max_time:
+            self.outcome = (False, f"time limit ({cfg.max_time:g} s)")
+        else:
+            if d < self.best_distance - cfg.stall_progress:
+                self.best_distance, self.best_time = d, self.t
+            elif self.t - self.best_time >= cfg.stall_time:
+                self.outcome = (False, f"no progress for {cfg.stall_time:g} s")
+
+    def run(self, on_step: Callable[[Navigator], None] | None = None) -> RunResult:
+        """Steps until the run ends; `on_step` is called after every control step."""
+        started = time.perf_counter()
+        while self.step():
+            if on_step is not None:
+                on_step(self)
+        assert self.outcome is not None
+        reached, reason = self.outcome
+        return RunResult(
+            scenario=self.scenario.name,
+            reasoner=getattr(self.reasoner, "name", type(self.reasoner).__name__),
+            seed=self.seed,
+            reached=reached,
+            reason=reason,
+            sim_time=self.t,
+            wall_time=time.perf_counter() - started,
+            distance=self.distance,
+            perception_ticks=self.perception_ticks,
+            reasoner_calls=self.reasoner_calls,
+            tracker_resets=self.tracker.resets,
+            hazard_cells=self.mapper.hazard_cells,
+            faults=self.faults,
+            stage_seconds=self.stage_seconds,
+            track=np.array(self.track).reshape(-1, 5),
+            peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+            final_distance=self.goal_distance(),
+        )
+
+
+__all__ = ["Fault", "Navigator", "PerceptionFault", "RunResult", "Snapshot", "footprint_points"]
