@@ -1,0 +1,93 @@
+"""Mapping: the geometric check finds steps and ditches the labels miss; the Mapper keeps the
+planning grid in step with the map and reports exactly the cells that changed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from offroad.mapping import GeometryCheck, Mapper, inflated
+from offroad.planner import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+
+
+def ground(nx: int = 100, ny: int = 100, spacing: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """An organised 'cloud' (ny, nx, 3) over a 5 m x 5 m patch from (1, 1), gently sloped."""
+    x, y = np.meshgrid(1.0 + spacing * np.arange(nx), 1.0 + spacing * np.arange(ny))
+    z = 0.1 * x  # a 10 % slope: drivable
+    return np.stack([x, y, z], -1).astype(np.float32), np.ones((ny, nx), bool)
+
+
+def test_slopes_are_not_hazards() -> None:
+    grid = OccupancyGrid(40, 40, 0.2)
+    pts, drivable = ground()
+    m = Mapper(grid, 0.0, GeometryCheck(), map_range=100.0)
+    up = m.add_frame(pts, drivable, (0.0, 0.0))
+    assert up.hazards_added == 0
+    values = grid.to_array()
+    assert (values == FREE).sum() == up.report.cells_observed > 0
+    assert not (values == OCCUPIED).any()
+
+
+def test_a_ditch_labelled_drivable_becomes_occupied() -> None:
+    pts, drivable = ground()
+    trench = (pts[..., 1] >= 3.0) & (pts[..., 1] < 3.6)
+    pts[..., 2][trench] -= 0.8
+    for check, expect_hazard in ((None, False), (GeometryCheck(), True)):
+        grid = OccupancyGrid(40, 40, 0.2)
+        m = Mapper(grid, 0.0, check, map_range=100.0)
+        up = m.add_frame(pts, drivable, (0.0, 0.0))
+        values = grid.to_array()
+        rows = np.unique(np.nonzero(values == OCCUPIED)[0])
+        if not expect_hazard:
+            assert up.hazards_added == 0 and len(rows) == 0
+        else:
+            # the rim and floor rows of the trench (y 2.8..3.8 m: rows 14..19), nothing else
+            assert up.hazards_added > 0
+            assert set(rows.tolist()) <= set(range(14, 19))
+            assert {14, 18} <= set(rows.tolist())
+
+
+def test_a_wall_inside_one_cell_is_a_hazard() -> None:
+    pts, drivable = ground(nx=20, ny=20, spacing=0.01)  # all in a 0.2 m patch: cells (5..6, 5..6)
+    pts[::2, ::2, 2] += 0.5  # points half a metre up in the same cells: a vertical face
+    grid = OccupancyGrid(40, 40, 0.2)
+    Mapper(grid, 0.0, GeometryCheck(), map_range=100.0).add_frame(pts, drivable, (0.0, 0.0))
+    assert (grid.to_array() == OCCUPIED).any()
+
+
+def test_far_points_are_not_mapped() -> None:
+    pts, drivable = ground()
+    grid = OccupancyGrid(40, 40, 0.2)
+    up = Mapper(grid, 0.0, None, map_range=2.0).add_frame(pts, drivable, (1.0, 1.0))
+    xy = grid.cells_to_world(np.argwhere(grid.to_array().T != UNKNOWN))
+    assert up.report.dropped_nonfinite > 0
+    assert (np.hypot(xy[:, 0] - 1.0, xy[:, 1] - 1.0) < 2.0 + 0.3).all()
+
+
+def test_planning_grid_follows_the_map_and_reports_changes() -> None:
+    grid = OccupancyGrid(40, 40, 0.2)
+    m = Mapper(grid, 0.4, None, map_range=100.0)
+    pts, drivable = ground()
+    drivable[40:45, 40:45] = False  # an obstacle in the middle
+    up = m.add_frame(pts, drivable, (0.0, 0.0), keep=[(0, 0)])
+    want = inflated(grid, 0.4, keep=[(0, 0)]).to_array()
+    assert np.array_equal(m.planning.to_array(), want)
+    changed = {tuple(c) for c in up.planning_changed.tolist()}
+    assert changed == {(ix, iy) for iy, ix in np.argwhere(want != UNKNOWN)}
+    # nothing new: nothing changes
+    assert len(m.refresh_planning(keep=[(0, 0)])) == 0
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="^max_step"):
+        GeometryCheck(max_step=0.0)
+    with pytest.raises(ValueError, match="^min_points"):
+        GeometryCheck(min_points=0)
+    grid = OccupancyGrid(10, 10, 0.2)
+    with pytest.raises(ValueError, match="^map_range"):
+        Mapper(grid, 0.0, None, map_range=float("nan"))
+    m = Mapper(grid, 0.0)
+    with pytest.raises(ValueError, match="^points"):
+        m.add_frame(np.zeros((4, 3), np.float32), np.ones(4, bool), (0.0, 0.0))
+    with pytest.raises(ValueError, match="^drivable"):
+        m.add_frame(np.zeros((2, 2, 3), np.float32), np.ones((2, 3), bool), (0.0, 0.0))
