@@ -48,6 +48,7 @@ class NavConfig:
     map_range: float = 25.0  # metres: farther points are not mapped (stereo range noise)
     local_window: float = 30.0  # metres: Hybrid A*'s square window along the global path
     local_time_limit: float = 0.25  # seconds per Hybrid A* search
+    plan_steer: float = 0.45  # rad: Hybrid A*'s steering limit, under the vehicle's 0.5
     fault_slowdown: float = 0.5  # speed factor while perception is failing
     fault_stop_after: float = 3.0  # seconds of failing perception before the vehicle stops
     geometry: bool = True  # the geometric check (steps, walls, ditches) on top of the labels
@@ -66,6 +67,7 @@ class NavConfig:
             "local_window",
             "local_time_limit",
             "fault_stop_after",
+            "plan_steer",
         ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0 and v < float("inf")):

@@ -34,7 +34,7 @@ from offroad.perception.segmenters import Segmenter
 from offroad.perception.tracking import DrivableTracker, Propagator, make_propagator
 from offroad.planner import DStarLite, HybridAStar, NoPathError, VehicleParams
 from offroad.sim.camera import CameraParams, Frame, render
-from offroad.sim.vehicle import BicycleParams, VehicleState, step
+from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_points, step
 from offroad.sim.world import Scenario, World
 from offroad.vlm.ask import ask
 from offroad.vlm.reasoners import Reasoner
@@ -123,19 +123,6 @@ class RunResult:
         }
 
 
-def footprint_points(vehicle: VehicleParams, spacing: float = 0.2) -> np.ndarray:
-    """Points covering the vehicle's rectangle in its rear-axle frame, (P, 2)."""
-    xs = np.linspace(
-        -vehicle.rear_overhang,
-        vehicle.length - vehicle.rear_overhang,
-        max(2, math.ceil(vehicle.length / spacing) + 1),
-    )
-    ys = np.linspace(
-        -vehicle.width / 2, vehicle.width / 2, max(2, math.ceil(vehicle.width / spacing) + 1)
-    )
-    return np.array([(x, y) for x in xs for y in ys])
-
-
 class Navigator:
     """One run of the loop in `world` for `scenario`, with `segmenter` and `reasoner`.
 
@@ -180,7 +167,16 @@ class Navigator:
             propagator or make_propagator("classical", segmenter),
             reset_every=self.perception.tracker_reset,
         )
-        self.local_planner = HybridAStar(self.vehicle, time_limit=cfg.local_time_limit)
+        # Hybrid A* plans with a little less steering than the vehicle has, leaving the
+        # controller room to correct (see `offroad.control.PathFollower`).
+        planned = VehicleParams(
+            self.vehicle.wheelbase,
+            min(self.vehicle.max_steer, cfg.plan_steer),
+            self.vehicle.length,
+            self.vehicle.width,
+            self.vehicle.rear_overhang,
+        )
+        self.local_planner = HybridAStar(planned, time_limit=cfg.local_time_limit)
         self.follower = PathFollower(self.bicycle)
         self.state = VehicleState(*scenario.start, speed=0.0, steer=0.0)
         self.goal_cell = tuple(
@@ -246,6 +242,16 @@ class Navigator:
             if dx * dx + dy * dy <= r * r and 0 <= cx + dx < w and 0 <= cy + dy < h
         ]
         return [*disc, self.goal_cell]
+
+    def speed_limit(self) -> float:
+        """The cruise speed, less while perception is failing, 0 once it has failed for
+        `fault_stop_after` seconds."""
+        cfg = self.config
+        if self.fault_since is None:
+            return cfg.cruise_speed
+        if self.t - self.fault_since >= cfg.fault_stop_after:
+            return 0.0
+        return cfg.cruise_speed * cfg.fault_slowdown
 
     def _hazard_hit(self) -> bool:
         s = self.state
@@ -371,7 +377,6 @@ class Navigator:
         self._timed("global", t0)
         if self.global_path is None:
             self.trajectory = None
-            self.follower.stop()
             return
         t0 = time.perf_counter()
         try:
@@ -383,6 +388,7 @@ class Navigator:
             self._fault("no local plan", str(e))
             self.trajectory = self._path_as_trajectory(self.global_path)
         self._timed("local", t0)
+        self.follower.max_speed = self.speed_limit() or self.bicycle.max_speed
         self.follower.set_path(self.trajectory)
 
     def _path_as_trajectory(self, cells: np.ndarray) -> np.ndarray:
@@ -407,14 +413,13 @@ class Navigator:
         if self.steps % cfg.perception_every == 0:
             self.perceive()
         t0 = time.perf_counter()
-        limit = cfg.cruise_speed
-        if self.fault_since is not None:
-            limit *= cfg.fault_slowdown
-            if self.t - self.fault_since >= cfg.fault_stop_after:
-                limit = 0.0
-        if self.trajectory is None:
-            limit = 0.0
-        steer, accel, _info = self.follower.command(self.state, max_speed=limit)
+        if self.trajectory is None or self.speed_limit() == 0.0:
+            # No plan, or perception failing too long: brake to a standstill, wheels held.
+            b = self.bicycle
+            steer = self.state.steer
+            accel = min(max(-self.state.speed / b.dt, -b.max_decel), b.max_decel)
+        else:
+            steer, accel, _info = self.follower.command(self.state)
         before = self.state
         self.state = step(self.state, steer, accel, self.bicycle)
         self._timed("control", t0)
@@ -473,4 +478,4 @@ class Navigator:
         )
 
 
-__all__ = ["Fault", "Navigator", "PerceptionFault", "RunResult", "Snapshot", "footprint_points"]
+__all__ = ["Fault", "Navigator", "PerceptionFault", "RunResult", "Snapshot"]

@@ -19,10 +19,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from offroad.navigation import footprint_points
 from offroad.planner import VehicleParams
 from offroad.sim.camera import CameraParams, Frame, render
-from offroad.sim.vehicle import BicycleParams, VehicleState, step
+from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_points, step
 from offroad.sim.world import SCENARIOS, build
 
 

@@ -19,6 +19,8 @@ import math
 from dataclasses import dataclass, fields
 from numbers import Real
 
+import numpy as np
+
 from offroad.planner import VehicleParams
 
 
@@ -172,3 +174,16 @@ def step(
         speed=v1,
         steer=steer,
     )
+
+
+def footprint_points(vehicle: VehicleParams, spacing: float = 0.2) -> np.ndarray:
+    """Points covering the vehicle's rectangle in its rear-axle frame, (P, 2)."""
+    xs = np.linspace(
+        -vehicle.rear_overhang,
+        vehicle.length - vehicle.rear_overhang,
+        max(2, math.ceil(vehicle.length / spacing) + 1),
+    )
+    ys = np.linspace(
+        -vehicle.width / 2, vehicle.width / 2, max(2, math.ceil(vehicle.width / spacing) + 1)
+    )
+    return np.array([(x, y) for x in xs for y in ys])
