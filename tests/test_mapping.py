@@ -69,10 +69,12 @@ def test_planning_grid_follows_the_map_and_reports_changes() -> None:
     m = Mapper(grid, 0.4, None, map_range=100.0)
     pts, drivable = ground()
     drivable[40:45, 40:45] = False  # an obstacle in the middle
-    up = m.add_frame(pts, drivable, (0.0, 0.0), keep=[(0, 0)])
+    m.add_frame(pts, drivable, (0.0, 0.0))
+    assert (m.planning.to_array() == UNKNOWN).all()  # not until refreshed
+    refreshed = m.refresh_planning(keep=[(0, 0)])
     want = inflated(grid, 0.4, keep=[(0, 0)]).to_array()
     assert np.array_equal(m.planning.to_array(), want)
-    changed = {tuple(c) for c in up.planning_changed.tolist()}
+    changed = {tuple(c) for c in refreshed.tolist()}
     assert changed == {(ix, iy) for iy, ix in np.argwhere(want != UNKNOWN)}
     # nothing new: nothing changes
     assert len(m.refresh_planning(keep=[(0, 0)])) == 0

@@ -15,10 +15,19 @@ class GridConfig:
     height: int = 600  # cells
     cell_size: float = 0.2  # metres per cell: 600 cells cover 120 m
     update: str = "latest"  # fusion rule: "latest" (the frame wins) or "log_odds"
+    p_hit: float = 0.7  # log_odds: P(occupied) a frame's obstacle verdict stands for
+    p_miss: float = 0.4  # log_odds: P(occupied) a frame's free verdict stands for
 
     def new_grid(self) -> OccupancyGrid:
         """An empty (all UNKNOWN) grid of this shape, origin (0, 0)."""
-        return OccupancyGrid(self.width, self.height, self.cell_size, update=self.update)
+        return OccupancyGrid(
+            self.width,
+            self.height,
+            self.cell_size,
+            update=self.update,
+            p_hit=self.p_hit,
+            p_miss=self.p_miss,
+        )
 
 
 @dataclass(frozen=True)
@@ -45,12 +54,19 @@ class NavConfig:
     max_time: float = 180.0  # simulated seconds before a run is given up
     stall_time: float = 25.0  # seconds without `stall_progress` metres of progress: failure
     stall_progress: float = 1.0  # metres
-    map_range: float = 25.0  # metres: farther points are not mapped (stereo range noise)
+    map_update: str = "log_odds"  # the grid's fusion rule: evidence accumulates over frames
+    map_p_miss: float = 0.3  # log_odds: a free verdict weighs as much as an obstacle's (0.7)
+    map_range: float = 15.0  # metres: farther points are not mapped (far labels are unreliable)
+    replan_margin: float = 0.15  # keep the global path unless blocked or 15 % (+2 m) longer
     local_window: float = 30.0  # metres: Hybrid A*'s square window along the global path
-    local_time_limit: float = 0.25  # seconds per Hybrid A* search
+    local_time_limit: float = 0.4  # seconds per Hybrid A* search
     plan_steer: float = 0.45  # rad: Hybrid A*'s steering limit, under the vehicle's 0.5
+    plan_margin: float = 0.25  # metres added around the footprint Hybrid A* plans with
+    obstacle_weight: float = 1.0  # Hybrid A*'s cost per metre driven near obstacles
     fault_slowdown: float = 0.5  # speed factor while perception is failing
     fault_stop_after: float = 3.0  # seconds of failing perception before the vehicle stops
+    track_agreement: float = 0.9  # the tracker asks again below this agreement (IoU)
+    unjudged_unknown: bool = True  # pixels in no numbered mask add nothing to the map
     geometry: bool = True  # the geometric check (steps, walls, ditches) on top of the labels
     prompt: str = "specific-mnp-collage"  # the VLM prompt (offroad.vlm.prompts)
     task: str = "open trail"  # what the prompt asks for

@@ -79,20 +79,20 @@ class GeometryCheck:
 
 @dataclass
 class MapUpdate:
-    """What one frame did to the map: the voxeliser's report, the hazard cells the geometric
-    check added (occupied although labelled drivable), and the planning grid's changed cells."""
+    """What one frame did to the map: the voxeliser's report and the hazard cells the geometric
+    check added (occupied although labelled drivable)."""
 
     report: VoxelizeReport
     hazards_added: int
-    planning_changed: np.ndarray  # (M, 2) int64 (ix, iy)
 
 
 class Mapper:
     """The map of one run: the occupancy `grid` the frames are voxelised into (which Hybrid A*
     plans on, with the vehicle's exact footprint) and the `planning` grid, the same with
     obstacles grown by `inflate` metres (half the vehicle's width), which D* Lite plans on and
-    which is kept up to date in place, so that a D* Lite built on it only needs the changed
-    cells. `keep` cells (the vehicle's and the goal's) are never grown over."""
+    which `refresh_planning` brings up to date in place, returning the cells that changed: all
+    a D* Lite built on it needs. `keep` cells (around the vehicle, the goal) are never grown
+    over."""
 
     def __init__(
         self,
@@ -127,16 +127,12 @@ class Mapper:
         return np.concatenate(changed)
 
     def add_frame(
-        self,
-        points: np.ndarray,
-        drivable: np.ndarray,
-        origin: tuple[float, float],
-        keep: Iterable[Iterable[int]] = (),
+        self, points: np.ndarray, drivable: np.ndarray, origin: tuple[float, float]
     ) -> MapUpdate:
         """Voxelises a frame's pixel-aligned `points` ((H, W, 3) map frame, NaN where none)
         labelled by the `drivable` mask ((H, W) bool), keeping the points within `map_range` of
-        `origin` (the camera's x, y); marks the geometric check's hazards occupied; refreshes
-        the planning grid."""
+        `origin` (the camera's x, y); marks the geometric check's hazards occupied. The planning
+        grid is left to `refresh_planning`."""
         if points.ndim != 3 or points.shape[2] != 3:
             raise ValueError(f"points: expected an (H, W, 3) array, got shape {points.shape}")
         if drivable.shape != points.shape[:2]:
@@ -155,4 +151,4 @@ class Mapper:
             iy, ix = np.nonzero(hazard & (cells != OCCUPIED))
             added = len(self.grid.set_cells(np.column_stack([ix, iy]), OCCUPIED))
             self.hazard_cells = int(hazard.sum())
-        return MapUpdate(report, added, self.refresh_planning(keep))
+        return MapUpdate(report, added)

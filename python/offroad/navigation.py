@@ -11,7 +11,8 @@ along the current local trajectory. Every `perception_every` steps, one percepti
 Faults never end a run by themselves: a reasoner that raises, times out or finds nothing, or a
 frame with no points, leaves the last good map and mask in place; the vehicle slows to
 `fault_slowdown` of its speed and stops if the fault lasts `fault_stop_after` seconds, and
-goes on when perception recovers. No global path stops the vehicle until one appears. A run
+goes on when perception recovers. No global path, or no local trajectory that is still clear,
+stops the vehicle until one appears. A run
 ends when the goal is reached, the vehicle touches a hazard (rock, trunk, water, ditch), it
 makes no progress for `stall_time`, or `max_time` passes. Each stage's time is recorded.
 """
@@ -32,7 +33,7 @@ from offroad.mapping import GeometryCheck, Mapper
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter
 from offroad.perception.tracking import DrivableTracker, Propagator, make_propagator
-from offroad.planner import DStarLite, HybridAStar, NoPathError, VehicleParams
+from offroad.planner import OCCUPIED, DStarLite, HybridAStar, NoPathError, VehicleParams
 from offroad.sim.camera import CameraParams, Frame, render
 from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_points, step
 from offroad.sim.world import Scenario, World
@@ -156,27 +157,32 @@ class Navigator:
         self.bicycle = BicycleParams.from_vehicle(
             self.vehicle, dt=cfg.dt, max_speed=cfg.cruise_speed
         )
-        self.grid = GridConfig().new_grid()
+        self.grid = GridConfig(update=cfg.map_update, p_miss=cfg.map_p_miss).new_grid()
         self.mapper = Mapper(
             self.grid,
             self.vehicle.width / 2,
             GeometryCheck() if cfg.geometry else None,
             cfg.map_range,
         )
-        self.tracker = DrivableTracker(
-            propagator or make_propagator("classical", segmenter),
-            reset_every=self.perception.tracker_reset,
-        )
+        self.tracker = self._new_tracker(propagator or make_propagator("classical", segmenter))
         # Hybrid A* plans with a little less steering than the vehicle has, leaving the
         # controller room to correct (see `offroad.control.PathFollower`).
+        # Its footprint is grown by `plan_margin` on every side, for the cells' quantisation
+        # and the controller's tracking error.
+        v, m = self.vehicle, cfg.plan_margin
         planned = VehicleParams(
-            self.vehicle.wheelbase,
-            min(self.vehicle.max_steer, cfg.plan_steer),
-            self.vehicle.length,
-            self.vehicle.width,
-            self.vehicle.rear_overhang,
+            v.wheelbase,
+            min(v.max_steer, cfg.plan_steer),
+            v.length + 2 * m,
+            v.width + 2 * m,
+            v.rear_overhang + m,
         )
-        self.local_planner = HybridAStar(planned, time_limit=cfg.local_time_limit)
+        self.local_planner = HybridAStar(
+            planned,
+            time_limit=cfg.local_time_limit,
+            obstacle_weight=cfg.obstacle_weight,
+            obstacle_distance=1.0,
+        )
         self.follower = PathFollower(self.bicycle)
         self.state = VehicleState(*scenario.start, speed=0.0, steer=0.0)
         self.goal_cell = tuple(
@@ -207,6 +213,13 @@ class Navigator:
         self._footprint = offsets
 
     # -- helpers ---------------------------------------------------------------------------
+
+    def _new_tracker(self, propagator: Propagator) -> DrivableTracker:
+        return DrivableTracker(
+            propagator,
+            reset_every=self.perception.tracker_reset,
+            min_agreement=self.config.track_agreement,
+        )
 
     def goal_distance(self) -> float:
         return math.hypot(
@@ -306,9 +319,7 @@ class Navigator:
         try:
             if self.tracker.frames > 0 and self.drivable is None:
                 # The first frames' reasoner calls all failed: start the track again.
-                self.tracker = DrivableTracker(
-                    self.tracker.propagator, reset_every=self.perception.tracker_reset
-                )
+                self.tracker = self._new_tracker(self.tracker.propagator)
 
             def ask_reasoner(image: np.ndarray) -> np.ndarray:
                 nonlocal asked
@@ -326,7 +337,7 @@ class Navigator:
         self._timed("track", t0)
         if asked:
             self.last_segmentation = seg
-        if recording and seg is None:
+        if seg is None and (recording or self.config.unjudged_unknown):
             segmentation()
 
         if ok and self.drivable is not None:
@@ -335,9 +346,12 @@ class Navigator:
                 self._fault("no points", "the frame has no returns")
             else:
                 t0 = time.perf_counter()
-                self.mapper.add_frame(
-                    frame.points, self.drivable, self.state.pose[:2], keep=self._keep()
-                )
+                points = frame.points
+                if self.config.unjudged_unknown and seg is not None:
+                    # Pixels in none of the numbered masks were never judged: no evidence.
+                    judged = np.any(seg.regions.masks, axis=0)
+                    points = np.where(judged[..., None], points, np.float32(np.nan))
+                self.mapper.add_frame(points, self.drivable, self.state.pose[:2])
                 self._timed("map", t0)
         if ok:
             self.fault_since = None
@@ -370,7 +384,8 @@ class Navigator:
             else:
                 self.dstar.update(changed)
                 self.dstar.move_start(start)
-            self.global_path = self.dstar.plan().cells
+            plan = self.dstar.plan()
+            self.global_path = self._committed(plan.cells, plan.cost, start)
         except (NoPathError, ValueError) as e:
             self.global_path = None
             self._fault("no global path", str(e))
@@ -385,23 +400,47 @@ class Navigator:
             )
             self.trajectory = local.trajectory
         except NoPathError as e:
+            # Keep to the last trajectory while it stays clear; otherwise stop.
             self._fault("no local plan", str(e))
-            self.trajectory = self._path_as_trajectory(self.global_path)
+            if not self._still_clear(self.trajectory):
+                self.trajectory = None
         self._timed("local", t0)
+        if self.trajectory is None:
+            return
         self.follower.max_speed = self.speed_limit() or self.bicycle.max_speed
         self.follower.set_path(self.trajectory)
 
-    def _path_as_trajectory(self, cells: np.ndarray) -> np.ndarray:
-        """The global path's first stretch as a forward trajectory (the fallback)."""
-        xy = self.grid.cells_to_world(
-            cells[: max(2, int(self.config.local_window / self.grid.cell_size))]
+    def _committed(self, cells: np.ndarray, cost: float, start: tuple[int, int]) -> np.ndarray:
+        """The global path to follow: the previous one from the point nearest the vehicle on,
+        while none of its cells is occupied and it is at most `replan_margin` (a fraction) plus
+        2 m longer than the new plan's `cost`; else the new plan `cells`. Noisy frames keep
+        changing the map, and a path that flips between two ways round costs more than either."""
+        old = self.global_path
+        if old is None or len(old) < 2:
+            return cells
+        d = np.abs(old - np.array(start)).max(axis=1)
+        k = int(np.argmin(d))
+        if d[k] > 3:
+            return cells
+        rest = old[k:]
+        if (self.mapper.planning.to_array()[rest[:, 1], rest[:, 0]] == OCCUPIED).any():
+            return cells
+        s = self.grid.cell_size
+        length = float(np.hypot(*np.diff(rest, axis=0).T).sum()) * s
+        if length > cost * (1.0 + self.config.replan_margin) + 2.0:
+            return cells
+        return rest
+
+    def _still_clear(self, trajectory: np.ndarray | None) -> bool:
+        """Whether the rest of `trajectory` (from the pose nearest the vehicle) is still
+        collision-free on the map."""
+        if trajectory is None or len(trajectory) < 2:
+            return False
+        d = np.hypot(trajectory[:, 0] - self.state.x, trajectory[:, 1] - self.state.y)
+        rest = trajectory[int(np.argmin(d)) :: 5]
+        return len(rest) > 1 and not any(
+            self.local_planner.collides(self.grid, p[:3]) for p in rest
         )
-        if len(xy) < 2:
-            xy = np.vstack([np.array(self.state.pose[:2]), xy[-1:]])
-        d = np.diff(xy, axis=0)
-        heading = np.arctan2(d[:, 1], d[:, 0])
-        heading = np.append(heading, heading[-1])
-        return np.column_stack([xy, heading, np.ones(len(xy))])
 
     # -- the control step -----------------------------------------------------------------
 
