@@ -221,6 +221,21 @@ def bench_segment(
         console.print(line, highlight=False)
 
 
+@bench_app.command("camera")
+def bench_camera(
+    repeats: Annotated[int, typer.Option(min=1, help="Timed rounds over the poses per size.")] = 5,
+) -> None:
+    """Time the simulated roof camera (colour, points, labels and range per frame) on
+    640 x 360 and 1280 x 720 frames of the seed-0 world, against the 50 ms target for
+    640 x 360 on one core (run it pinned: taskset -c 1)."""
+    from offroad.bench import camera as bench
+
+    rows = bench.run(repeats)
+    console.print(bench.table(rows))
+    for line in bench.verdicts(rows):
+        console.print(line, highlight=False)
+
+
 @bench_app.command("voxelize")
 def bench_voxelize(
     points: Annotated[int, typer.Option(min=1, help="Points per cloud.")] = 1_000_000,

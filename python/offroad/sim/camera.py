@@ -1,0 +1,1022 @@
+"""The simulated roof camera: renders a `World` from a vehicle pose into a colour image, an
+organised point cloud in the map frame, a ground-truth label image and a range image, like a
+wide stereo camera (a ZED X) on the roof would give.
+
+Geometry. The camera is a pinhole with OpenCV axes (x right, y down, z forward), square pixels,
+the principal point at the image centre and focal length ``f = (W / 2) / tan(hfov / 2)``; pixel
+(row r, column c) looks through its centre (c + 0.5, r + 0.5). It stands `forward_offset` metres
+ahead of the rear axle along the heading, `mount_height` above the ground point under the rear
+axle, pitched `pitch_deg` down, with no roll: the vehicle is taken as level (its body does not
+pitch or roll with the terrain).
+
+How a frame is rendered (numpy and OpenCV, vectorised: no Python loop over pixels or samples;
+about 40 ms of one core for 640 x 360, see `offroad bench camera`):
+
+1. Ground, marched in a level strip (a y-buffer, as "voxel space" renderers do, but exact for
+   a pitched camera). A level camera's image columns are vertical planes through the camera; a
+   pitched camera's are not, so the ground is marched in `STRIP_STEP`-pixel-wide vertical
+   slices at fixed azimuths ("strip columns", Wv of them), and every pixel is assigned, once per
+   camera model, to the strip column nearest its ray's azimuth and sorted by (column, its
+   ray's depression). Each frame, the terrain is sampled along every strip column at K
+   horizontal distances (1.5 % of the distance apart, at least 4 cm and at most 20 cm out to
+   20 m, 1 % beyond; K is about 250), all columns at once as a (K, Wv) array, each sample
+   turned into the tangent of its depression seen from the camera; the running minimum over K
+   (nearest first) is the y-buffer: the ray of depression zeta first passes below the ground at
+   the first sample whose running minimum is at most zeta. One `np.searchsorted` of all pixels'
+   keys (column, -zeta) into the running minima's finds that sample for every pixel at once;
+   pixels with none see no ground (sky, or ground past the range).
+2. Each ground pixel is then solved on its own ray: the ray crosses the segment between that
+   sample and the one before it; from that crossing, Newton steps on f(t) = o_z + t d_z -
+   h(o_xy + t d_xy), with h the world's bilinear height and its exact gradient, the step kept
+   within the two samples' bracket; one step on every pixel, up to `NEWTON_EXTRA` more where
+   the height residual was still over `NEWTON_TOL`. The point is o + t d: on the pixel's ray,
+   and on the terrain to well under a millimetre on ordinary ground (a centimetre or two at
+   worst, at grazing angles and where the bilinear surface has a kink, e.g. a ditch's edge).
+   Its label is the world's terrain class at that point, its normal the height field's.
+3. Rocks (yawed boxes) and trees (a trunk cylinder and a spherical crown) are culled to those
+   within range and not behind the camera; each one's bounding box (clipped to the near plane)
+   is projected to a pixel rectangle and only that rectangle's rays are cast (slab test,
+   cylinder, sphere), nearest objects first, skipping one whose rectangle already sees only
+   nearer things; an object's hit replaces the ground where nearer. Normals are analytic.
+4. Colour: a per-class base colour (dirt, gravel, sand, patchy grass with dirt showing through,
+   tall grass, bush, water, rock, trunk, crown), modulated by a world-fixed texture (periodic
+   fractal noise looked up at the hit point's x, y, so it sticks to the ground as the camera
+   moves; its fine octave fades with range, a cheap stand-in for mip-mapping), Lambert shading
+   from the normal under a fixed sun, and haze with range that reaches the horizon's colour at
+   `max_range`; pixels with no return get a sky gradient above the horizon and the hazy
+   horizon colour below it (distant ground is not rendered).
+5. Noise: the range of each return is perturbed along its ray by a normal error of standard
+   deviation ``noise_a + noise_b * t**2`` (stereo-like), seeded per frame; points and `depth`
+   are the noisy ones, labels and colours are not affected.
+
+Height lookups go through cv2.remap (bilinear, float weights in OpenCV 5; where an older
+OpenCV quantises the weights, the numpy path is used instead), which is several times faster
+than numpy's gathers.
+
+Approximations: a pixel's ray is marched in the strip column nearest its azimuth, up to half a
+column (half a pixel) away; ground features narrower than the sample spacing can be missed,
+and a ray that grazes a crest by less than a few millimetres may be taken to pass it (both only
+at silhouettes). The vehicle is level (no pitch or roll with the terrain); objects cast no
+shadows; nothing beyond `max_range` is drawn; range noise is independent per pixel.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+import weakref
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from offroad.sim.world import DRIVABLE, Obstacles, Terrain, World
+
+STEP_REL, STEP_MIN, STEP_MAX = 0.015, 0.04, 0.2  # ground samples' spacing (relative, metres)
+STEP_FAR, STEP_REL_FAR = 20.0, 0.01  # beyond STEP_FAR metres, the spacing is 1 % of the range
+NEWTON_STEPS = 5  # at most, on the ground pixels not yet within NEWTON_TOL
+NEWTON_TOL = 0.001  # metres: the height residual a ground point is left with at most
+STRIP_STEP = 1.0  # strip columns' spacing, in pixels at the image centre
+BRACKET = 0.05  # metres: slack on the samples' bracket of a ground pixel's range
+FALLBACK_SLACK, FALLBACK_STEPS = 0.05, 64  # the unsettled rays' search window and its steps
+SUN = np.array([-0.45, -0.55, 0.70], np.float32) / np.float32(
+    np.linalg.norm([-0.45, -0.55, 0.70])
+)  # from the south-west, about 44 degrees up
+AMBIENT, DIFFUSE = np.float32(0.42), np.float32(0.58)
+SKY_ZENITH = np.array([70.0, 120.0, 200.0], np.float32)
+SKY_HORIZON = np.array([190.0, 205.0, 220.0], np.float32)
+HAZE = np.array([170.0, 180.0, 185.0], np.float32)  # what the ground fades to at max_range
+HAZE_RANGE = 90.0  # metres: at this range, half the colour is haze
+_TEX = 512  # texture side (texels); periodic
+_FINE, _COARSE = 0.025, 0.35  # metres per texel of the two texture octaves
+
+# Surface looks: the Terrain ids (SKY unused), then bare dirt in patchy grass, then trunk bark.
+_BARE, _BARK = 10, 11
+# RGB base colour of each look (a flat, sunlit patch) and its texture's fine and coarse strength.
+_LOOKS = {
+    Terrain.DIRT: ((138, 108, 80), 0.22, 0.10),
+    Terrain.GRAVEL: ((140, 136, 128), 0.30, 0.08),
+    Terrain.SAND: ((190, 168, 128), 0.12, 0.08),
+    Terrain.PATCHY_GRASS: ((96, 128, 58), 0.25, 0.15),
+    Terrain.TALL_GRASS: ((128, 140, 62), 0.35, 0.18),
+    Terrain.BUSH: ((46, 78, 38), 0.30, 0.25),
+    Terrain.WATER: ((88, 104, 112), 0.05, 0.04),
+    Terrain.ROCK: ((122, 118, 112), 0.15, 0.10),
+    Terrain.TREE: ((52, 92, 40), 0.28, 0.15),  # the crown
+    _BARE: ((128, 100, 74), 0.22, 0.10),
+    _BARK: ((92, 70, 50), 0.30, 0.05),
+}
+_BASE = np.zeros((3, 12), np.float32)
+_FINE_AMP = np.zeros(12, np.float32)
+_COARSE_AMP = np.zeros(12, np.float32)
+for _look, (_rgb, _fine, _coarse) in _LOOKS.items():
+    _BASE[:, _look], _FINE_AMP[_look], _COARSE_AMP[_look] = _rgb, _fine, _coarse
+
+# Near plane (metres of camera depth) the objects' pixel rectangles are clipped at.
+_NEAR = 0.05
+# The 12 edges of a box whose corners are ordered as (+-1, +-1, +-1), the last sign fastest.
+_EDGES = np.array([(i, i | bit) for bit in (1, 2, 4) for i in range(8) if not i & bit])
+# Object kinds.
+_ROCK, _TRUNK, _CROWN = 1, 2, 3
+
+
+@dataclass(frozen=True)
+class CameraParams:
+    """The camera: image size, horizontal field of view, mount (height above the rear axle's
+    ground point, offset ahead of it, pitch down), the range limit and the range noise (standard
+    deviation ``noise_a + noise_b * t**2`` metres at range t; both 0 disables it), and the seed
+    of the noise when `render` is given none."""
+
+    width: int = 640
+    height: int = 360
+    hfov_deg: float = 100.0
+    mount_height: float = 1.8
+    forward_offset: float = 1.0
+    pitch_deg: float = 12.0
+    max_range: float = 40.0
+    noise_a: float = 0.005
+    noise_b: float = 0.0005
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name, lo, hi in (("width", 16, 8192), ("height", 16, 8192)):
+            n = getattr(self, name)
+            if not (isinstance(n, int) and not isinstance(n, bool) and lo <= n <= hi):
+                raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {n!r}")
+        for name, low, high in (
+            ("hfov_deg", 10.0, 150.0),
+            ("mount_height", 0.2, 10.0),
+            ("forward_offset", -5.0, 5.0),
+            ("pitch_deg", -30.0, 60.0),
+            ("max_range", 1.0, 500.0),
+            ("noise_a", 0.0, 1.0),
+            ("noise_b", 0.0, 1.0),
+        ):
+            x = getattr(self, name)
+            ok = isinstance(x, int | float) and not isinstance(x, bool)
+            if not (ok and math.isfinite(x) and low <= x <= high):
+                raise ValueError(f"{name}: expected a number in [{low:g}, {high:g}], got {x!r}")
+        s = self.seed
+        if not (isinstance(s, int) and not isinstance(s, bool) and s >= 0):
+            raise ValueError(f"seed: expected a non-negative integer, got {s!r}")
+        # the ground march needs every ray ahead of the vertical, with a margin
+        half_vfov = math.degrees(math.atan((self.height / 2.0) / self.focal))
+        if abs(self.pitch_deg) + half_vfov > 80.0:
+            raise ValueError(
+                f"pitch_deg: expected |pitch| + half the vertical field of view "
+                f"({half_vfov:.1f} deg) at most 80 deg, got {self.pitch_deg!r}"
+            )
+
+    @property
+    def focal(self) -> float:
+        """Focal length in pixels."""
+        return (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+
+    @property
+    def intrinsics(self) -> np.ndarray:
+        """The 3 x 3 camera matrix K (pixel centres at integer + 0.5)."""
+        f = self.focal
+        return np.array([[f, 0.0, self.width / 2.0], [0.0, f, self.height / 2.0], [0, 0, 1.0]])
+
+
+@dataclass(frozen=True)
+class CameraPose:
+    """Where a frame was taken: the camera's `position` (map frame), its `rotation` (3 x 3,
+    camera to map: columns are the camera's x right, y down and z forward axes in the map
+    frame), and the `vehicle` rear-axle pose (x, y, heading) it was derived from."""
+
+    position: tuple[float, float, float]
+    rotation: np.ndarray
+    vehicle: tuple[float, float, float]
+
+    def to_camera(self, points: np.ndarray) -> np.ndarray:
+        """Map-frame points (..., 3) in camera coordinates."""
+        return (np.asarray(points, np.float64) - np.array(self.position)) @ self.rotation
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One rendered frame: `rgb` (H, W, 3) uint8; `points` (H, W, 3) float32 in the map frame,
+    NaN where there is no return (sky, or beyond max_range); `labels` (H, W) uint8 Terrain ids
+    (SKY where no return); `depth` (H, W) float32 range along the ray (inf where no return);
+    the camera `pose` and the `params` used."""
+
+    rgb: np.ndarray
+    points: np.ndarray
+    labels: np.ndarray
+    depth: np.ndarray
+    pose: CameraPose
+    params: CameraParams
+
+    @property
+    def drivable(self) -> np.ndarray:
+        """(H, W) bool: pixels whose class a vehicle may drive on."""
+        return np.isin(self.labels, np.array(sorted(DRIVABLE), np.uint8))
+
+
+def camera_pose(
+    world: World, pose: tuple[float, float, float], params: CameraParams | None = None
+) -> CameraPose:
+    """The camera's position and orientation for the vehicle's rear-axle `pose`."""
+    if not isinstance(world, World):
+        raise ValueError(f"world: expected a World, got {type(world).__name__}")
+    params = CameraParams() if params is None else params
+    if not isinstance(params, CameraParams):
+        raise ValueError(f"params: expected CameraParams, got {params!r}")
+    _check_pose(world, pose)
+    x, y, heading = (float(v) for v in pose)
+    ground = float(world.height_at(np.array([x], np.float32), np.array([y], np.float32))[0])
+    ch, sh = math.cos(heading), math.sin(heading)
+    p = math.radians(params.pitch_deg)
+    cp, sp = math.cos(p), math.sin(p)
+    right = (sh, -ch, 0.0)
+    down = (-sp * ch, -sp * sh, -cp)
+    forward = (cp * ch, cp * sh, -sp)
+    position = (x + params.forward_offset * ch, y + params.forward_offset * sh,
+                ground + params.mount_height)  # fmt: skip
+    return CameraPose(position, np.array([right, down, forward]).T, (x, y, heading))
+
+
+def _check_pose(world: World, pose: object) -> None:
+    try:
+        v = [float(c) for c in pose]  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        v = []
+    if len(v) != 3 or not all(math.isfinite(c) for c in v):
+        raise ValueError(f"pose: expected finite (x, y, heading), got {pose!r}")
+    if not world.inside(v[0], v[1]):
+        raise ValueError(f"pose: expected (x, y) inside the world, got {pose!r}")
+
+
+@functools.lru_cache(maxsize=8)
+def _camera_rays(width: int, height: int, focal: float, pitch_deg: float) -> tuple[np.ndarray, ...]:
+    """Per pixel (H, W), for the unit rays of a camera pitched `pitch_deg` down with no roll:
+    the component along the camera's right axis, the horizontal component along the heading,
+    the vertical component (the map-frame ray is then (sh a + ch b, -ch a + sh b, dz) for
+    heading h), and the length of (x/z, y/z, 1) (range per metre of camera depth)."""
+    xc = ((np.arange(width) + 0.5 - width / 2.0) / focal).astype(np.float32)
+    yc = ((np.arange(height) + 0.5 - height / 2.0) / focal).astype(np.float32)
+    norm = np.sqrt(1.0 + xc[None, :] ** 2 + yc[:, None] ** 2).astype(np.float32)
+    inv = 1.0 / norm
+    cxn, cyn, czn = xc[None, :] * inv, yc[:, None] * inv, inv
+    p = math.radians(pitch_deg)
+    cp, sp = np.float32(math.cos(p)), np.float32(math.sin(p))
+    out = (cxn, cp * czn - sp * cyn, -(cp * cyn + sp * czn), norm)
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _sky(width: int, height: int, focal: float, pitch_deg: float) -> np.ndarray:
+    """The background (H, W, 3) uint8: a sky gradient by the elevation of each row's centre
+    ray (the camera has no roll, so the horizon is a row), hazy at the horizon and deep blue up
+    high; below the horizon, the haze that distant ground fades to."""
+    yc = (np.arange(height) + 0.5 - height / 2.0) / focal
+    p = math.radians(pitch_deg)
+    elevation = np.arctan2(-(yc * math.cos(p)) - math.sin(p), math.cos(p) - yc * math.sin(p))
+    a = np.clip(elevation / math.radians(40.0), 0.0, 1.0) ** 0.6
+    sky = SKY_HORIZON[None, :] + (SKY_ZENITH - SKY_HORIZON)[None, :] * a[:, None]
+    below = np.clip(-elevation / math.radians(1.5), 0.0, 1.0)[:, None]
+    sky = sky + (HAZE[None, :] - sky) * below
+    out = np.repeat(np.round(sky).astype(np.uint8)[:, None, :], width, axis=1)
+    out.setflags(write=False)
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def _texture() -> np.ndarray:
+    """A periodic fractal noise texture (_TEX x _TEX), the same in every world and run: uint8,
+    128 + 32 times a field of zero mean and unit deviation (uint8 keeps lookups in cache)."""
+    rng = np.random.default_rng(20240607)
+    white = rng.standard_normal((_TEX, _TEX))
+    k = np.fft.fftfreq(_TEX)
+    kk = np.hypot(k[:, None], k[None, :])
+    kk[0, 0] = 1.0
+    spectrum = np.fft.fft2(white) / kk**1.1 * np.exp(-((kk / 0.25) ** 2))
+    spectrum[0, 0] = 0.0
+    tex = np.real(np.fft.ifft2(spectrum))
+    tex = (tex - tex.mean()) / tex.std()
+    out = np.clip(np.rint(128.0 + 32.0 * tex), 0, 255).astype(np.uint8)
+    out.setflags(write=False)
+    return out
+
+
+def _tex_at(x: np.ndarray, y: np.ndarray, metres_per_texel: float) -> np.ndarray:
+    """The texture (zero mean, unit deviation), nearest texel, at map points (x, y) (1-D
+    float32) at the given scale."""
+    s = np.float32(1.0 / metres_per_texel)
+    n = len(x)
+    out = cv2.remap(
+        _texture(), _rows(x * s), _rows(y * s), cv2.INTER_NEAREST, borderMode=cv2.BORDER_WRAP
+    )
+    noise = np.multiply(out.reshape(-1)[:n], np.float32(1.0 / 32.0), dtype=np.float32)
+    noise -= np.float32(4.0)
+    return noise
+
+
+@functools.lru_cache(maxsize=1)
+def _remap_is_exact() -> bool:
+    """Whether cv2.remap interpolates float32 images with float weights (OpenCV 5 does; older
+    versions quantise to 1/32 pixel, which would put points up to ~1 cm off a ditch's wall)."""
+    img = np.array([[0.0, 1.0], [0.0, 1.0]], np.float32)
+    u = np.array([[0.3]], np.float32)
+    out = cv2.remap(img, u, np.zeros_like(u), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return abs(float(out[0, 0]) - 0.3) < 1e-5
+
+
+_ROW = 4096  # 1-D lookups go through cv2.remap as rows of this many (remap wants < 32767)
+
+
+def _rows(a: np.ndarray) -> np.ndarray:
+    """`a` as a 2-D array whose rows cv2.remap accepts (padded with its last value)."""
+    if a.ndim == 2 and a.shape[1] < 32767:
+        return a
+    flat = a.reshape(-1)
+    n = len(flat)
+    out = np.empty(-(-max(n, 1) // _ROW) * _ROW, a.dtype)
+    out[:n] = flat
+    out[n:] = flat[-1] if n else 0
+    return out.reshape(-1, _ROW)
+
+
+class _Field:
+    """A world's height field, sampled as `World.height_at` does (bilinear between sample
+    centres, clamped at the border), with its exact gradient (the bilinear patch's): through
+    cv2.remap (C, several times faster than numpy gathers) when it is exact, else numpy."""
+
+    def __init__(self, world: World) -> None:
+        z = np.ascontiguousarray(world.height, np.float32)
+        self.z = z
+        self.inv = np.float32(1.0 / world.resolution)
+        self.off = (
+            np.float32(-world.origin[0] / world.resolution - 0.5),
+            np.float32(-world.origin[1] / world.resolution - 0.5),
+        )
+        self.shape = z.shape
+        # forward differences (per metre): the patch's d/dx is linear in v between rows i and
+        # i + 1 at column floor(u), its d/dy linear in u at row floor(v)
+        self.dzdx = np.zeros_like(z)
+        self.dzdx[:, :-1] = (z[:, 1:] - z[:, :-1]) * self.inv
+        self.dzdy = np.zeros_like(z)
+        self.dzdy[:-1] = (z[1:] - z[:-1]) * self.inv
+        # smooth slopes for shading (central differences, bilinear between sample centres)
+        gy, gx = np.gradient(z.astype(np.float64), world.resolution)
+        self.slope_x: np.ndarray = np.asarray(gx, np.float32)
+        self.slope_y: np.ndarray = np.asarray(gy, np.float32)
+        self.exact = _remap_is_exact()
+        self.terrain = np.ascontiguousarray(world.terrain, np.uint8)
+        self.world = world
+
+    def classes(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Terrain ids at (x, y) (1-D float32), as `World.terrain_at` gives them (the sample
+        holding the point; a point exactly on a sample's edge may get its neighbour's)."""
+        if not self.exact:
+            return self.world.terrain_at(x, y)
+        n = len(x)
+        # nearest of (x - x0) / res - 0.5 is the floor of (x - x0) / res, but at its integers
+        u = _rows(x * self.inv + (self.off[0] + np.float32(1e-3)))
+        v = _rows(y * self.inv + (self.off[1] + np.float32(1e-3)))
+        out = cv2.remap(self.terrain, u, v, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        return out.reshape(-1)[:n]
+
+    def normals(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit normals for shading at (x, y) (1-D float32): from the height field's central
+        differences, interpolated (smoother than the bilinear patches' own)."""
+        n = len(x)
+        u = _rows(x * self.inv + self.off[0])
+        v = _rows(y * self.inv + self.off[1])
+        sx = cv2.remap(self.slope_x, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        sy = cv2.remap(self.slope_y, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        gx, gy = -sx.reshape(-1)[:n], -sy.reshape(-1)[:n]
+        inv = np.float32(1.0) / np.sqrt(gx * gx + gy * gy + np.float32(1.0))
+        return gx * inv, gy * inv, inv
+
+    def sample(
+        self, x: np.ndarray, y: np.ndarray, grad: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """Height at (x, y) (float32 arrays of one shape) and, with `grad`, d/dx and d/dy."""
+        n, m = self.shape
+        u = x * self.inv + self.off[0]
+        v = y * self.inv + self.off[1]
+        if not self.exact:
+            return self._numpy(u, v, grad)
+        np.clip(u, 0, m - 1.001, out=u)
+        np.clip(v, 0, n - 1.001, out=v)
+        shape = x.shape
+        u2, v2 = _rows(u), _rows(v)
+        size = x.size
+
+        def look(img: np.ndarray, mu: np.ndarray, mv: np.ndarray) -> np.ndarray:
+            out = cv2.remap(img, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            return out.reshape(-1)[:size].reshape(shape)
+
+        h = look(self.z, u2, v2)
+        if not grad:
+            return h, None, None
+        return h, look(self.dzdx, np.floor(u2), v2), look(self.dzdy, u2, np.floor(v2))
+
+    def _numpy(
+        self, u: np.ndarray, v: np.ndarray, grad: bool
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        n, m = self.shape
+        np.clip(u, 0, m - 1.001, out=u)
+        np.clip(v, 0, n - 1.001, out=v)
+        ju, iv = np.floor(u), np.floor(v)
+        fu, fv = u - ju, v - iv
+        k = iv.astype(np.intp) * m + ju.astype(np.intp)
+        z = self.z.reshape(-1)
+        a, b, c, d = z[k], z[k + 1], z[k + m], z[k + m + 1]
+        top = a + (b - a) * fu
+        h = top + ((c + (d - c) * fu) - top) * fv
+        if not grad:
+            return h, None, None
+        return (
+            h,
+            ((b - a) + (d - c - b + a) * fv) * self.inv,
+            ((c - a) + (d - c - b + a) * fu) * self.inv,
+        )
+
+
+# Per world (by identity): its _Field and _Objects. A world's arrays must not change after it
+# is made (World is frozen, its arrays are not).
+_CACHE: dict[int, tuple[weakref.ref, _Field, _Objects]] = {}
+
+
+def _cache(world: World) -> tuple[_Field, _Objects]:
+    hit = _CACHE.get(id(world))
+    if hit is not None and hit[0]() is world:
+        return hit[1], hit[2]
+    field, objects = _Field(world), _Objects(world.obstacles)
+    for key in [k for k, (ref, _, _) in _CACHE.items() if ref() is None]:
+        del _CACHE[key]
+    if len(_CACHE) >= 4:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[id(world)] = (weakref.ref(world), field, objects)
+    return field, objects
+
+
+def _rng_for(params: CameraParams, pose: CameraPose, rng: object) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None:
+        bits = np.array(pose.vehicle, np.float64).view(np.uint64)
+        return np.random.default_rng([params.seed, *(int(b) for b in bits)])
+    if isinstance(rng, int) and not isinstance(rng, bool) and rng >= 0:
+        return np.random.default_rng(rng)
+    raise ValueError(f"rng: expected None, a non-negative seed or a numpy Generator, got {rng!r}")
+
+
+def _march_distances(near: float, far: float) -> np.ndarray:
+    """Distances of the ground samples along a strip column, from `near` to `far`: the step
+    STEP_REL of the distance, but at least STEP_MIN and at most STEP_MAX up to STEP_FAR metres,
+    and STEP_REL_FAR of the distance beyond."""
+    out = [near]
+    r = near
+    while r < far:
+        step = min(max(STEP_REL * r, STEP_MIN), STEP_MAX) if r < STEP_FAR else STEP_REL_FAR * r
+        r += step
+        out.append(r)
+    return np.array(out, np.float32)
+
+
+@dataclass(frozen=True)
+class _Rays:
+    """The frame's rays: per pixel (H, W) a (right), b (forward, horizontal), dz, norm; the
+    heading's cos and sin; the map-frame ray is (sh a + ch b, -ch a + sh b, dz)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    dz: np.ndarray
+    norm: np.ndarray
+    ch: np.float32
+    sh: np.float32
+
+    def xy(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.sh * a + self.ch * b, self.sh * b - self.ch * a
+
+
+def render(
+    world: World,
+    pose: tuple[float, float, float],
+    params: CameraParams | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> Frame:
+    """Render the frame the roof camera sees from the vehicle's rear-axle `pose` (x, y, heading;
+    map frame, heading CCW from +x). The range noise comes from `rng` (a Generator, used as is,
+    or a seed); by default it is seeded from `params.seed` and the pose, so the same call gives
+    the same frame."""
+    params = CameraParams() if params is None else params
+    cam = camera_pose(world, pose, params)
+    gen = _rng_for(params, cam, rng)
+    w, h = params.width, params.height
+    heading = cam.vehicle[2]
+    ra_, rb_, rdz_, norm_ = _camera_rays(w, h, params.focal, params.pitch_deg)
+    rays = _Rays(
+        ra_, rb_, rdz_, norm_, np.float32(math.cos(heading)), np.float32(math.sin(heading))
+    )
+    o = np.array(cam.position, np.float32)
+    field, objects = _cache(world)
+    depth = np.full((h, w), np.inf, np.float32)
+    obj = np.full((h, w), -1, np.int16)
+
+    g = _ground(world, field, params, cam)
+    flat_d = depth.reshape(-1)
+    flat_d[g.idx] = g.t
+    _objects(objects, params, cam, rays, depth, obj)
+
+    # Returns: ground pixels no object covers, then object pixels; within range.
+    rmax = np.float32(params.max_range)
+    flat_obj = obj.reshape(-1)
+    keep = np.flatnonzero((flat_obj[g.idx] < 0) & (g.t <= rmax))
+    o_idx = np.flatnonzero(flat_obj >= 0)
+    o_idx = o_idx[flat_d[o_idx] <= rmax]
+    ng = len(keep)
+    ret = np.concatenate([g.idx[keep], o_idx])
+    t = np.concatenate([g.t[keep], flat_d[o_idx]])
+    flat_d[:] = np.inf
+    ra, rb = rays.a.reshape(-1)[o_idx], rays.b.reshape(-1)[o_idx]
+    rdx = np.concatenate([g.dx[keep], rays.sh * ra + rays.ch * rb])
+    rdy = np.concatenate([g.dy[keep], rays.sh * rb - rays.ch * ra])
+    rdz = np.concatenate([g.dz[keep], rays.dz.reshape(-1)[o_idx]])
+    px, py, pz = o[0] + t * rdx, o[1] + t * rdy, o[2] + t * rdz
+
+    labels = np.full(h * w, Terrain.SKY, np.uint8)
+    lab = np.empty(len(ret), np.uint8)
+    lab[:ng] = field.classes(px[:ng], py[:ng])
+    nx = np.empty(len(ret), np.float32)
+    ny = np.empty(len(ret), np.float32)
+    nz = np.empty(len(ret), np.float32)
+    nx[:ng], ny[:ng], nz[:ng] = field.normals(px[:ng], py[:ng])
+    ids = flat_obj[o_idx]
+    kind = objects.kinds[ids]
+    lab[ng:] = np.where(kind == _ROCK, Terrain.ROCK, Terrain.TREE)
+    nx[ng:], ny[ng:], nz[ng:] = objects.normals(ids, px[ng:], py[ng:], pz[ng:])
+    labels[ret] = lab
+    trunk = np.zeros(len(ret), bool)
+    trunk[ng:] = kind == _TRUNK
+
+    rgb = _colour(params, lab, trunk, ret, t, px, py, pz, nx, ny, nz)
+
+    # range noise along the ray (labels and colours are the true surface's)
+    if params.noise_a > 0.0 or params.noise_b > 0.0:
+        sigma = np.float32(params.noise_a) + np.float32(params.noise_b) * t * t
+        t = t + sigma * gen.standard_normal(len(t), dtype=np.float32)
+        np.maximum(t, np.float32(1e-3), out=t)
+        px, py, pz = o[0] + t * rdx, o[1] + t * rdy, o[2] + t * rdz
+    flat_d[ret] = t
+    points = np.full((h * w, 3), np.nan, np.float32)
+    points[ret, 0], points[ret, 1], points[ret, 2] = px, py, pz
+    return Frame(
+        rgb=rgb,
+        points=points.reshape(h, w, 3),
+        labels=labels.reshape(h, w),
+        depth=depth,
+        pose=cam,
+        params=params,
+    )
+
+
+_BIG = 256.0  # key offset between strip columns (more than twice the largest |depression|)
+_ZETA_MAX = 100.0  # depressions (tan) are clipped to +-this
+
+
+@dataclass(frozen=True)
+class _Strip:
+    """The level strip the ground is marched in, for one camera model (no roll): its columns'
+    tan azimuths `tau` (relative to the heading, positive to the right); and every pixel,
+    sorted by (its strip column, minus its ray's depression): its flat index `order`, its
+    `key` (column * _BIG - depression), its strip column, the tan of its ray's depression
+    `zeta`, the horizontal length `hxy` of its unit ray, and the ray's components."""
+
+    tau: np.ndarray  # (Wv,) float64
+    order: np.ndarray  # (H * W,) int64 pixel ids
+    key: np.ndarray  # (H * W,) float64, ascending
+    col: np.ndarray  # (H * W,) int64 strip column
+    zeta: np.ndarray  # (H * W,) float32
+    hxy: np.ndarray  # (H * W,) float32
+    a: np.ndarray  # (H * W,) float32, the ray along the camera's right axis
+    b: np.ndarray  # (H * W,) float32, the ray along the heading (horizontal)
+    dz: np.ndarray  # (H * W,) float32
+
+
+@functools.lru_cache(maxsize=8)
+def _strip(width: int, height: int, focal: float, pitch_deg: float) -> _Strip:
+    a, b, dz, _ = _camera_rays(width, height, focal, pitch_deg)
+    a, b, dz = a.reshape(-1), b.reshape(-1), dz.reshape(-1)
+    tau = a / b  # b > 0: CameraParams keeps every ray ahead of the vertical
+    step = STRIP_STEP / focal
+    lo = float(tau.min())
+    n = int(math.ceil((float(tau.max()) - lo) / step)) + 1
+    taus = lo + step * np.arange(n)
+    col = np.clip(np.rint((tau - lo) / step), 0, n - 1).astype(np.int64)
+    hxy = np.sqrt(a * a + b * b)
+    zeta = -dz / hxy
+    key = col * _BIG - zeta.astype(np.float64)
+    order = np.argsort(key, kind="stable")
+    out = _Strip(
+        tau=taus,
+        order=order,
+        key=key[order],
+        col=col[order],
+        zeta=zeta[order].astype(np.float32),
+        hxy=hxy[order].astype(np.float32),
+        a=a[order],
+        b=b[order],
+        dz=dz[order],
+    )
+    for arr in (out.tau, out.order, out.key, out.col, out.zeta, out.hxy, out.a, out.b, out.dz):
+        arr.setflags(write=False)
+    return out
+
+
+@dataclass(frozen=True)
+class _GroundHits:
+    """The pixels that see ground (flat indices, in the strip's order), the range to it, and
+    their unit rays (map frame)."""
+
+    idx: np.ndarray
+    t: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
+    dz: np.ndarray
+
+
+def _ground(world: World, field: _Field, params: CameraParams, cam: CameraPose) -> _GroundHits:
+    """The ground every pixel sees first, if any within range (and a little beyond)."""
+    f32 = np.float32
+    strip = _strip(params.width, params.height, params.focal, params.pitch_deg)
+    o = cam.position
+    ch, sh = math.cos(cam.vehicle[2]), math.sin(cam.vehicle[2])
+    # strip columns' horizontal unit directions in the map frame: (F + tau R) / |.|
+    inv = 1.0 / np.sqrt(1.0 + strip.tau**2)
+    cx = ((ch + strip.tau * sh) * inv).astype(f32)
+    cy = ((sh - strip.tau * ch) * inv).astype(f32)
+    zeta_max = float(strip.zeta.max())
+    near = max(0.25, 0.6 * params.mount_height / zeta_max) if zeta_max > 0 else 0.25
+    rho = _march_distances(near, params.max_range * 1.02 + 0.5)
+    kn, wv = len(rho), len(strip.tau)
+    r = rho[:, None]
+    sz, _, _ = field.sample(r * cx + f32(o[0]), r * cy + f32(o[1]), grad=False)  # (K, Wv)
+    zeta = (f32(o[2]) - sz) * (f32(1.0) / r)
+    np.clip(zeta, -_ZETA_MAX, _ZETA_MAX, out=zeta)
+    m = np.minimum.accumulate(zeta, axis=0)
+    # per strip column, the running minimum's keys ascend: column * _BIG - m
+    keys = np.arange(wv, dtype=np.float64)[:, None] * _BIG - m.T
+    pos = np.searchsorted(keys.reshape(-1), strip.key)  # column * K + k
+    k = pos - strip.col * kn
+    hit = np.flatnonzero(k < kn)
+    k = k[hit]
+    # The sample the ray first passes below (a) and the one before (b; before the first, the
+    # ground under the rear axle, below the camera): the ray crosses the segment between them
+    # where its height above the segment changes sign. Samples per column, transposed and
+    # padded with that one in front: (Wv, K + 1).
+    oz = f32(o[2])
+    zt = np.empty((wv, kn + 1), f32)
+    zt[:, 0] = oz - f32(params.mount_height)
+    zt[:, 1:] = sz.T
+    rho_p = np.concatenate([np.zeros(1, f32), rho])
+    ia = pos[hit] + strip.col[hit] + 1
+    zflat = zt.reshape(-1)
+    za, zb = zflat[ia], zflat[ia - 1]
+    rho_a, rho_b = rho_p[k + 1], rho_p[k]
+    zp = strip.zeta[hit]
+    fb = oz - zb - zp * rho_b
+    fa = oz - za - zp * rho_a
+    den = fb - fa
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = fb / den
+    alpha[~(den > 1e-9)] = 1.0
+    np.clip(alpha, 0, 1, out=alpha)
+    ih = f32(1.0) / strip.hxy[hit]
+    t = (rho_b + alpha * (rho_a - rho_b)) * ih
+    t_lo = np.maximum(rho_b * ih - f32(BRACKET), f32(0.0))
+    t_hi = rho_a * ih + f32(BRACKET)
+
+    ga, gb = strip.a[hit], strip.b[hit]
+    gdx, gdy = f32(sh) * ga + f32(ch) * gb, f32(sh) * gb - f32(ch) * ga
+    gdz = strip.dz[hit]
+    ox, oy = f32(o[0]), f32(o[1])
+
+    def residual(t: np.ndarray, i: slice | np.ndarray) -> np.ndarray:
+        zh, _, _ = field.sample(ox + t * gdx[i], oy + t * gdy[i], grad=False)
+        return oz + t * gdz[i] - zh
+
+    def newton(t: np.ndarray, i: np.ndarray) -> np.ndarray:
+        """One step from t, kept within the bracket."""
+        dx, dy, dz = gdx[i], gdy[i], gdz[i]
+        zh, hx, hy = field.sample(ox + t * dx, oy + t * dy)
+        assert hx is not None and hy is not None
+        fp = dz - (hx * dx + hy * dy)
+        np.minimum(fp, f32(-1e-3), out=fp)  # the ray enters the ground from above
+        t_new = t - (oz + t * dz - zh) / fp
+        np.clip(t_new, t_lo[i], t_hi[i], out=t_new)
+        return t_new
+
+    # Newton steps where the height residual is over NEWTON_TOL (a few % of the pixels: the
+    # segment's crossing is already that close elsewhere)
+    act = np.flatnonzero(np.abs(residual(t, slice(None))) > NEWTON_TOL)
+    for _ in range(NEWTON_STEPS):
+        if not len(act):
+            break
+        ta = newton(t[act], act)
+        t[act] = ta
+        act = act[np.abs(residual(ta, act)) > NEWTON_TOL]
+    if len(act):  # still off the ground: search a wider window along the ray
+        ta = _first_crossing(
+            field, (ox, oy, oz), gdx[act], gdy[act], gdz[act], t_lo[act], t_hi[act]
+        )
+        found = np.isfinite(ta)
+        t[act[found]] = ta[found]
+    return _GroundHits(strip.order[hit], t, gdx, gdy, gdz)
+
+
+def _first_crossing(
+    field: _Field,
+    o: tuple[np.float32, np.float32, np.float32],
+    dx: np.ndarray,
+    dy: np.ndarray,
+    dz: np.ndarray,
+    t_lo: np.ndarray,
+    t_hi: np.ndarray,
+) -> np.ndarray:
+    """For the few rays Newton did not settle (where the bracket missed the crossing, e.g.
+    grazing a trail's 5 cm edge): the first range in a window around the bracket, widened by
+    `FALLBACK_SLACK` of the range, where the ray passes below the ground, by `FALLBACK_STEPS`
+    steps and bisection; inf where the window holds none."""
+    f32 = np.float32
+    slack = f32(0.1) + f32(FALLBACK_SLACK) * t_hi
+    lo = np.maximum(t_lo - slack, f32(0.05))
+    hi = t_hi + slack
+    frac = np.linspace(0.0, 1.0, FALLBACK_STEPS, dtype=f32)
+    ts = lo[:, None] + (hi - lo)[:, None] * frac[None, :]  # (n, S)
+
+    def above(t: np.ndarray, i: np.ndarray | tuple[slice, None]) -> np.ndarray:
+        zh, _, _ = field.sample(o[0] + t * dx[i], o[1] + t * dy[i], grad=False)
+        return o[2] + t * dz[i] - zh > 0
+
+    up = above(ts, (slice(None), None))
+    below = ~up
+    below[:, 0] = False  # the window starts above the ground, or it has no crossing for us
+    first = np.argmax(below, axis=1)
+    ok = below[np.arange(len(ts)), first] & up[:, 0]
+    rows = np.flatnonzero(ok)
+    a = ts[rows, first[rows] - 1]
+    b = ts[rows, first[rows]]
+    for _ in range(16):
+        mid = f32(0.5) * (a + b)
+        up_mid = above(mid, rows)
+        a = np.where(up_mid, mid, a)
+        b = np.where(up_mid, b, mid)
+    out = np.full(len(ts), np.inf, f32)
+    out[rows] = f32(0.5) * (a + b)
+    return out
+
+
+class _Objects:
+    """A world's rocks, trunks and crowns as one list (rocks first; an object's id is its
+    index), with the 8 corners of each one's bounding box (map frame)."""
+
+    def __init__(self, ob: Obstacles) -> None:
+        nr, nt = len(ob.rock_centre), len(ob.tree_base)
+        crown = ob.tree_base + np.column_stack([np.zeros((nt, 2)), ob.tree_height])
+        self.kinds = np.concatenate(
+            [np.full(nr, _ROCK), np.full(nt, _TRUNK), np.full(nt, _CROWN)]
+        ).astype(np.uint8)
+        # box centre, trunk foot or crown centre; box half extents, trunk (radius, height),
+        # crown radius; box yaw
+        self.centre = np.concatenate([ob.rock_centre, ob.tree_base, crown]).astype(np.float64)
+        self.size = np.concatenate(
+            [
+                ob.rock_half,
+                np.column_stack([ob.tree_radius, ob.tree_height, ob.tree_radius]),
+                np.repeat(ob.crown_radius[:, None], 3, axis=1),
+            ]
+        ).astype(np.float64)
+        self.yaw = np.concatenate([ob.rock_yaw, np.zeros(2 * nt)]).astype(np.float64)
+        self.planar = [np.ascontiguousarray(a, np.float32) for a in (*self.centre.T, *self.size.T)]
+        unit = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+        cs, sn = np.cos(ob.rock_yaw)[:, None], np.sin(ob.rock_yaw)[:, None]
+        lc = unit[None] * ob.rock_half[:, None, :]
+        rock_c = ob.rock_centre[:, None, :] + np.stack(
+            [lc[..., 0] * cs - lc[..., 1] * sn, lc[..., 0] * sn + lc[..., 1] * cs, lc[..., 2]], -1
+        )
+        trunk_mid = ob.tree_base + np.column_stack([np.zeros((nt, 2)), ob.tree_height / 2])
+        trunk_half = np.column_stack([ob.tree_radius, ob.tree_radius, ob.tree_height / 2])
+        trunk_c = trunk_mid[:, None, :] + unit[None] * trunk_half[:, None, :]
+        crown_c = crown[:, None, :] + unit[None] * ob.crown_radius[:, None, None]
+        self.corners = np.concatenate([rock_c, trunk_c, crown_c]).reshape(-1, 8, 3)
+        self.mid = self.corners.mean(axis=1)
+        self.radius = np.linalg.norm(self.corners[:, 0] - self.mid, axis=1)
+
+    def normals(
+        self, ids: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Outward unit normals at hit points (x, y, z) on objects `ids`."""
+        ids = ids.astype(np.intp)
+        cx, cy, cz, s0, s1, s2 = (np.take(a, ids) for a in self.planar)
+        qx, qy, qz = x - cx, y - cy, z - cz
+        inv = np.float32(1.0) / s0
+        nx, ny, nz = qx * inv, qy * inv, qz * inv  # spheres; trunks and rocks below
+        kind = np.take(self.kinds, ids)
+        nz[kind == _TRUNK] = 0.0
+        rock = np.flatnonzero(kind == _ROCK)
+        if len(rock):
+            yaw = np.take(self.yaw, ids[rock]).astype(np.float32)
+            cs, sn = np.cos(yaw), np.sin(yaw)
+            qxr, qyr = qx[rock], qy[rock]
+            p0 = (qxr * cs + qyr * sn) / s0[rock]
+            p1 = (qyr * cs - qxr * sn) / s1[rock]
+            p2 = qz[rock] / s2[rock]
+            a0, a1, a2 = np.abs(p0), np.abs(p1), np.abs(p2)
+            n0 = np.where((a0 >= a1) & (a0 >= a2), np.sign(p0), np.float32(0.0))
+            n1 = np.where((a1 > a0) & (a1 >= a2), np.sign(p1), np.float32(0.0))
+            n2 = np.where((a2 > a0) & (a2 > a1), np.sign(p2), np.float32(0.0))
+            nx[rock], ny[rock], nz[rock] = n0 * cs - n1 * sn, n0 * sn + n1 * cs, n2
+        return nx, ny, nz
+
+
+def _objects(
+    objects: _Objects,
+    params: CameraParams,
+    cam: CameraPose,
+    rays: _Rays,
+    depth: np.ndarray,
+    obj: np.ndarray,
+) -> None:
+    """Ray-cast the rocks and trees into `depth` and `obj` (the object's id; in place) where
+    nearer than what is there."""
+    o = np.array(cam.position, np.float64)
+    w, h, f = params.width, params.height, params.focal
+    dist = np.linalg.norm(objects.mid - o, axis=1)
+    ahead = (objects.mid - o) @ cam.rotation[:, 2] > -objects.radius
+    cand = np.flatnonzero(ahead & (dist - objects.radius < params.max_range))
+    corners = objects.corners[cand]
+    cc = (corners - o) @ cam.rotation  # (M, 8, 3) camera coordinates
+    # The part of each box in front of the plane z = _NEAR: its corners there and where its
+    # edges cross the plane; its pixel rectangle bounds their projections.
+    front = cc[..., 2] >= _NEAR
+    near = front.any(axis=1)
+    e0, e1 = _EDGES[:, 0], _EDGES[:, 1]
+    z0, z1 = cc[:, e0, 2], cc[:, e1, 2]
+    cross = (z0 >= _NEAR) != (z1 >= _NEAR)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_ = np.where(cross, (_NEAR - z0) / (z1 - z0), np.nan)
+    pts = np.concatenate(
+        [
+            np.where(front[..., None], cc, np.nan),
+            cc[:, e0] + s_[..., None] * (cc[:, e1] - cc[:, e0]),
+        ],
+        axis=1,
+    )  # (M, 20, 3), NaN where not a vertex of the front part
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = f * pts[..., 0] / pts[..., 2] + w / 2.0
+        v = f * pts[..., 1] / pts[..., 2] + h / 2.0
+    u[~near], v[~near] = 0.0, 0.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows are culled already
+        c0 = np.maximum(np.ceil(np.nanmin(u, axis=1) - 0.5), 0)
+        c1 = np.minimum(np.floor(np.nanmax(u, axis=1) - 0.5), w - 1)
+        r0 = np.maximum(np.ceil(np.nanmin(v, axis=1) - 0.5), 0)
+        r1 = np.minimum(np.floor(np.nanmax(v, axis=1) - 0.5), h - 1)
+    todo = np.flatnonzero(near & (c0 <= c1) & (r0 <= r1))
+    # nearest first, so that farther objects' rays are mostly already beaten
+    todo = todo[np.argsort(dist[cand[todo]])]
+    ox, oy, oz = (float(c) for c in cam.position)
+    for m in todo:
+        i = int(cand[m])
+        sl = (slice(int(r0[m]), int(r1[m]) + 1), slice(int(c0[m]), int(c1[m]) + 1))
+        dsl = depth[sl]
+        if dsl.max() < dist[i] - objects.radius[i]:
+            continue  # everything there is already nearer than any of it
+        ddx, ddy = rays.xy(rays.a[sl], rays.b[sl])
+        ddz = rays.dz[sl]
+        kind = objects.kinds[i]
+        cx, cy, cz = objects.centre[i]
+        q = (ox - cx, oy - cy, oz - cz)
+        size = objects.size[i]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            if kind == _ROCK:
+                t = _hit_box(q, size, float(objects.yaw[i]), ddx, ddy, ddz)
+            elif kind == _TRUNK:
+                t = _hit_cylinder(q, float(size[0]), float(size[1]), ddx, ddy, ddz)
+            else:
+                t = _hit_sphere(q, float(size[0]), ddx, ddy, ddz)
+        if t is None:
+            continue
+        closer = t < dsl
+        dsl[closer] = t[closer]
+        obj[sl][closer] = i
+
+
+def _hit_box(
+    q: tuple[float, float, float],
+    half: np.ndarray,
+    yaw: float,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    dz: np.ndarray,
+) -> np.ndarray | None:
+    """Range to a yawed box (slab test in its own frame; `q` the camera from its centre), inf
+    where missed; None if all miss."""
+    cs, sn = math.cos(yaw), math.sin(yaw)
+    q0, q1, q2 = q[0] * cs + q[1] * sn, -q[0] * sn + q[1] * cs, q[2]
+    f32 = np.float32
+    d0 = dx * f32(cs) + dy * f32(sn)
+    d1 = dy * f32(cs) - dx * f32(sn)
+    near = far = None
+    for qa, da, ha in ((q0, d0, half[0]), (q1, d1, half[1]), (q2, dz, half[2])):
+        inv = f32(1.0) / da
+        t1 = f32(-ha - qa) * inv
+        t2 = f32(ha - qa) * inv
+        lo, hi = np.minimum(t1, t2), np.maximum(t1, t2)
+        near = lo if near is None else np.maximum(near, lo)
+        far = hi if far is None else np.minimum(far, hi)
+    assert near is not None and far is not None
+    ok = (near <= far) & (near > 0)
+    if not ok.any():
+        return None
+    near[~ok] = np.inf
+    return near
+
+
+def _hit_cylinder(
+    q: tuple[float, float, float],
+    radius: float,
+    height: float,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    dz: np.ndarray,
+) -> np.ndarray | None:
+    """Range to a vertical trunk's side, from its foot to `height` above (`q` the camera from
+    its foot), inf where missed; None if all miss."""
+    a = dx * dx + dy * dy
+    b = q[0] * dx + q[1] * dy
+    disc = b * b - a * np.float32(q[0] ** 2 + q[1] ** 2 - radius**2)
+    t = (-b - np.sqrt(disc)) / a
+    z = q[2] + t * dz
+    ok = (disc >= 0) & (t > 0) & (z >= 0) & (z <= height)
+    if not ok.any():
+        return None
+    t[~ok] = np.inf
+    return t
+
+
+def _hit_sphere(
+    q: tuple[float, float, float], radius: float, dx: np.ndarray, dy: np.ndarray, dz: np.ndarray
+) -> np.ndarray | None:
+    """Range to a crown (`q` the camera from its centre), inf where missed; None if all miss."""
+    b = q[0] * dx + q[1] * dy + q[2] * dz
+    disc = b * b - np.float32(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 - radius**2)
+    t = -b - np.sqrt(disc)
+    ok = (disc >= 0) & (t > 0)
+    if not ok.any():
+        return None
+    t[~ok] = np.inf
+    return t
+
+
+def _colour(
+    params: CameraParams,
+    lab: np.ndarray,
+    trunk: np.ndarray,
+    ret: np.ndarray,
+    t: np.ndarray,
+    px: np.ndarray,
+    py: np.ndarray,
+    pz: np.ndarray,
+    nx: np.ndarray,
+    ny: np.ndarray,
+    nz: np.ndarray,
+) -> np.ndarray:
+    """The RGB image: the returns (flat pixel indices `ret`, their classes, ranges, points and
+    normals) textured, shaded and hazy, over the sky."""
+    w, h = params.width, params.height
+    f32 = np.float32
+    # texture at the hit point; vertical surfaces (trunks, rock sides) get it by x + z, y - z
+    tx, ty = px + f32(0.6) * pz, py - f32(0.6) * pz
+    fine = _tex_at(tx, ty, _FINE)
+    coarse = _tex_at(ty + f32(37.0), tx - f32(11.0), _COARSE)
+    look = lab.copy()
+    # patchy grass: dirt shows through where the coarse noise is low
+    look[(lab == Terrain.PATCHY_GRASS) & (coarse + f32(0.35) * fine < f32(-0.35))] = _BARE
+    look[trunk] = _BARK
+    fade = np.clip(f32(1.0) - t * f32(1.0 / 25.0), 0.15, 1.0)
+    tex = f32(1.0) + np.take(_FINE_AMP, look) * fine * fade + np.take(_COARSE_AMP, look) * coarse
+    lambert = np.maximum(nx * SUN[0] + ny * SUN[1] + nz * SUN[2], f32(0.0))
+    shade = (AMBIENT + DIFFUSE * lambert) * f32(1.0 / (AMBIENT + DIFFUSE * SUN[2]))
+    # haze with range, reaching the horizon's at max_range
+    haze = t / (t + f32(HAZE_RANGE))
+    edge = np.clip((t * f32(1.0 / params.max_range) - f32(0.75)) * f32(4.0), 0, 1)
+    np.maximum(haze, edge, out=haze)
+    gain = tex * shade * (f32(1.0) - haze)
+    img = np.empty((h, w, 3), np.uint8)
+    sky = _sky(w, h, params.focal, params.pitch_deg)
+    for ch in range(3):
+        plane = sky[..., ch].reshape(-1).copy()
+        col = np.take(_BASE[ch], look) * gain + HAZE[ch] * haze
+        np.clip(col, 0, 255, out=col)
+        plane[ret] = col
+        img[..., ch] = plane.reshape(h, w)
+    return img
