@@ -57,12 +57,15 @@ class NavConfig:
     map_update: str = "log_odds"  # the grid's fusion rule: evidence accumulates over frames
     map_p_miss: float = 0.3  # log_odds: a free verdict weighs as much as an obstacle's (0.7)
     map_range: float = 15.0  # metres: farther points are not mapped (far labels are unreliable)
+    obstacle_range: float = 8.0  # metres: farther points labelled not drivable are not mapped
     replan_margin: float = 0.15  # keep the global path unless blocked or 15 % (+2 m) longer
     local_window: float = 30.0  # metres: Hybrid A*'s square window along the global path
     local_time_limit: float = 0.4  # seconds per Hybrid A* search
     plan_steer: float = 0.45  # rad: Hybrid A*'s steering limit, under the vehicle's 0.5
     plan_margin: float = 0.25  # metres added around the footprint Hybrid A* plans with
     obstacle_weight: float = 1.0  # Hybrid A*'s cost per metre driven near obstacles
+    recovery_after: float = 3.0  # seconds without a plan before label obstacles nearby go
+    recovery_radius: float = 12.0  # metres around the vehicle whose label obstacles go
     fault_slowdown: float = 0.5  # speed factor while perception is failing
     fault_stop_after: float = 3.0  # seconds of failing perception before the vehicle stops
     track_agreement: float = 0.9  # the tracker asks again below this agreement (IoU)
@@ -80,10 +83,13 @@ class NavConfig:
             "stall_time",
             "stall_progress",
             "map_range",
+            "obstacle_range",
             "local_window",
             "local_time_limit",
             "fault_stop_after",
             "plan_steer",
+            "recovery_after",
+            "recovery_radius",
         ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0 and v < float("inf")):

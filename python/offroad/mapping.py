@@ -100,9 +100,14 @@ class Mapper:
         inflate: float,
         geometry: GeometryCheck | None = None,
         map_range: float = 25.0,
+        obstacle_range: float | None = None,
     ):
-        if not (isinstance(map_range, int | float) and math.isfinite(map_range) and map_range > 0):
-            raise ValueError(f"map_range: expected a positive number of metres, got {map_range!r}")
+        for name, v in (("map_range", map_range), ("obstacle_range", obstacle_range)):
+            if v is None and name == "obstacle_range":
+                continue
+            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: expected a positive number of metres, got {v!r}")
+        self.obstacle_range = float(map_range if obstacle_range is None else obstacle_range)
         self.grid = grid
         self.inflate = inflate
         self.geometry = geometry
@@ -130,9 +135,11 @@ class Mapper:
         self, points: np.ndarray, drivable: np.ndarray, origin: tuple[float, float]
     ) -> MapUpdate:
         """Voxelises a frame's pixel-aligned `points` ((H, W, 3) map frame, NaN where none)
-        labelled by the `drivable` mask ((H, W) bool), keeping the points within `map_range` of
-        `origin` (the camera's x, y); marks the geometric check's hazards occupied. The planning
-        grid is left to `refresh_planning`."""
+        labelled by the `drivable` mask ((H, W) bool), keeping the drivable points within
+        `map_range` of `origin` (the camera's x, y) and the others within `obstacle_range` (as
+        ROS costmaps do: far labels are the least reliable, and a false obstacle ahead costs a
+        detour, while a real one is seen again nearer); marks the geometric check's hazards
+        occupied. The planning grid is left to `refresh_planning`."""
         if points.ndim != 3 or points.shape[2] != 3:
             raise ValueError(f"points: expected an (H, W, 3) array, got shape {points.shape}")
         if drivable.shape != points.shape[:2]:
@@ -140,9 +147,9 @@ class Mapper:
                 f"drivable: expected a mask of shape {points.shape[:2]}, got {drivable.shape}"
             )
         flat = points.reshape(-1, 3).astype(np.float32, copy=True)
-        far = np.hypot(flat[:, 0] - origin[0], flat[:, 1] - origin[1]) > self.map_range
-        flat[far] = np.nan
         labels = (~drivable.reshape(-1)).astype(np.uint8)
+        r = np.hypot(flat[:, 0] - origin[0], flat[:, 1] - origin[1])
+        flat[(r > self.map_range) | ((r > self.obstacle_range) & (labels == 1))] = np.nan
         report = voxelize(self.grid, flat, labels)
         added = 0
         if self.geometry is not None:

@@ -33,7 +33,7 @@ from offroad.mapping import GeometryCheck, Mapper
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter
 from offroad.perception.tracking import DrivableTracker, Propagator, make_propagator
-from offroad.planner import OCCUPIED, DStarLite, HybridAStar, NoPathError, VehicleParams
+from offroad.planner import OCCUPIED, UNKNOWN, DStarLite, HybridAStar, NoPathError, VehicleParams
 from offroad.sim.camera import CameraParams, Frame, render
 from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_points, step
 from offroad.sim.world import Scenario, World
@@ -50,7 +50,7 @@ class Fault:
     """Something that went wrong during a run, at simulated time `t`."""
 
     t: float
-    kind: str  # "reasoner", "no points", "no global path", "no local plan"
+    kind: str  # "reasoner", "no points", "no global path", "no local plan", "recovery"
     message: str
 
 
@@ -163,6 +163,7 @@ class Navigator:
             self.vehicle.width / 2,
             GeometryCheck() if cfg.geometry else None,
             cfg.map_range,
+            cfg.obstacle_range,
         )
         self.tracker = self._new_tracker(propagator or make_propagator("classical", segmenter))
         # Hybrid A* plans with a little less steering than the vehicle has, leaving the
@@ -208,6 +209,8 @@ class Navigator:
         self.best_time = 0.0
         self.outcome: tuple[bool, str] | None = None
         self.perception_ticks = 0
+        self.blocked_since: float | None = None
+        self.recoveries = 0
         self.reasoner_calls = 0
         offsets = footprint_points(self.vehicle)
         self._footprint = offsets
@@ -372,6 +375,36 @@ class Navigator:
                 )
             )
 
+    def recover(self) -> None:
+        """Called while no plan is found: after `recovery_after` seconds, forget the labels'
+        obstacles (not the geometric check's) within `recovery_radius` of the vehicle, so that
+        the next frames map them again; frames that called the way ahead not drivable by
+        mistake can otherwise hold the vehicle for good."""
+        cfg = self.config
+        if self.trajectory is not None:
+            self.blocked_since = None
+            return
+        if self.blocked_since is None:
+            self.blocked_since = self.t
+            return
+        if self.t - self.blocked_since < cfg.recovery_after:
+            return
+        self.blocked_since = self.t
+        cells = self.grid.to_array()
+        h, w = cells.shape
+        cx, cy = self.centre_cell()
+        r = int(cfg.recovery_radius / self.grid.cell_size)
+        y0, y1, x0, x1 = max(0, cy - r), min(h, cy + r + 1), max(0, cx - r), min(w, cx + r + 1)
+        window = cells[y0:y1, x0:x1] == OCCUPIED
+        if self.mapper.geometry is not None:
+            window &= ~self.mapper.geometry.hazards(self.grid)[y0:y1, x0:x1]
+        iy, ix = np.nonzero(window)
+        cleared = self.grid.set_cells(np.column_stack([ix + x0, iy + y0]), UNKNOWN)
+        self.recoveries += 1
+        self._fault(
+            "recovery", f"forgot {len(cleared)} label obstacles within {cfg.recovery_radius:g} m"
+        )
+
     def plan(self) -> None:
         """Repairs the global path (D* Lite on the planning grid) and plans the local trajectory
         along it (Hybrid A* on the map)."""
@@ -407,6 +440,7 @@ class Navigator:
         self._timed("local", t0)
         if self.trajectory is None:
             return
+        self.blocked_since = None
         self.follower.max_speed = self.speed_limit() or self.bicycle.max_speed
         self.follower.set_path(self.trajectory)
 
@@ -452,6 +486,8 @@ class Navigator:
         if self.steps % cfg.perception_every == 0:
             self.perceive()
         t0 = time.perf_counter()
+        if self.trajectory is None:
+            self.recover()
         if self.trajectory is None or self.speed_limit() == 0.0:
             # No plan, or perception failing too long: brake to a standstill, wheels held.
             b = self.bicycle

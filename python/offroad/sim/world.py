@@ -345,8 +345,8 @@ def _end(line: np.ndarray, back: float) -> np.ndarray:
     return np.array([line[k, 0], line[k, 1], math.atan2(d[1], d[0])])
 
 
-SCENARIOS = ("trail-north", "trail-east", "ditch", "bypass-north", "short")
-DITCH_SCENARIOS = frozenset({"ditch"})  # the scenarios whose world has the ditch
+SCENARIOS = ("trail-north", "trail-east", "ditch", "bypass-north", "short", "ditch-near")
+DITCH_SCENARIOS = frozenset({"ditch", "ditch-near"})  # the scenarios whose world has the ditch
 
 
 def scenario(name: str, world: World) -> Scenario:
@@ -356,7 +356,8 @@ def scenario(name: str, world: World) -> Scenario:
     - `ditch`: from an alternative start on A, to a goal on A behind the ditch (the paper's third;
       the world must have the ditch); trail C goes round it;
     - `bypass-north`: the ditch scenario's start and goal with no ditch (a control);
-    - `short`: 30 m along trail A (quick tests)."""
+    - `short`: 30 m along trail A (quick tests);
+    - `ditch-near`: the ditch scenario started 11 m before the ditch (quick tests)."""
     a, b = world.trails["A"], world.trails["B"]
     pose = lambda p: (float(p[0]), float(p[1]), float(p[2]))  # noqa: E731
     if name == "trail-north":
@@ -367,6 +368,8 @@ def scenario(name: str, world: World) -> Scenario:
         return Scenario(name, pose(_on(a, 50.0)), pose(_on(a, 100.0)), ditch=True)
     if name == "bypass-north":
         return Scenario(name, pose(_on(a, 50.0)), pose(_on(a, 100.0)))
+    if name == "ditch-near":
+        return Scenario(name, pose(_on(a, 64.0)), pose(_on(a, 100.0)), ditch=True)
     if name == "short":
         return Scenario(name, pose(_on(a, 8.0)), pose(_on(a, 38.0)))
     raise ValueError(f"scenario: expected one of {', '.join(SCENARIOS)}, got {name!r}")

@@ -1,0 +1,171 @@
+"""The closed loop: a short run reaches its goal the same way every time, the geometric check
+keeps the vehicle out of the ditch the labels call drivable, failing reasoners and empty frames
+never crash a run, the demo writes its outputs, and the Gymnasium environment passes
+gymnasium's checker."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from offroad.config import NavConfig
+from offroad.navigation import Navigator
+from offroad.perception.segmenters import make_segmenter
+from offroad.sim.camera import CameraParams
+from offroad.sim.world import build
+from offroad.vlm.specs import make_reasoner
+from offroad.vlm.types import Answer, Query
+
+
+def navigator(name: str, reasoner: object = None, **cfg: object) -> Navigator:
+    world, scen = build(name, 0)
+    return Navigator(
+        world,
+        scen,
+        make_segmenter("classical"),
+        reasoner or make_reasoner("oracle"),  # type: ignore[arg-type]
+        config=NavConfig(**cfg),  # type: ignore[arg-type]
+    )
+
+
+def test_short_run_reaches_the_goal_the_same_every_time() -> None:
+    runs = [navigator("short").run() for _ in range(2)]
+    for r in runs:
+        assert r.reached, r.reason
+        assert r.reasoner_calls >= 1 and r.perception_ticks > r.reasoner_calls
+        assert r.distance > 25.0
+    a, b = runs
+    assert (a.sim_time, a.distance, a.reasoner_calls) == (b.sim_time, b.distance, b.reasoner_calls)
+    assert np.array_equal(a.track, b.track)
+    m = a.metrics()
+    assert m["reached"] is True and m["reason"] == "reached the goal"
+    assert set(m["stages"]) >= {"render", "segment", "track", "map", "global", "local", "control"}
+
+
+def test_geometric_check_keeps_the_vehicle_out_of_the_ditch() -> None:
+    # The oracle calls the ditch drivable (it looks like the trail's dirt): without the
+    # geometric check the vehicle drives into it, with it the ditch is mapped and avoided.
+    blind = navigator("ditch-near", geometry=False, max_time=30.0).run()
+    assert not blind.reached and blind.reason.startswith("hit a hazard")
+    assert 70.0 < blind.track[-1, 2] < 76.0  # at the ditch (y = 75 m on trail A)
+    seeing = navigator("ditch-near", geometry=True, max_time=30.0)
+    r = seeing.run()
+    assert not r.reason.startswith("hit a hazard"), r.reason
+    assert r.hazard_cells > 100
+    assert seeing.state.y < 74.0 or r.reached
+
+
+class Flaky:
+    """A reasoner that raises on every third call and otherwise answers like the oracle."""
+
+    name = "flaky"
+
+    def __init__(self) -> None:
+        self.inner = make_reasoner("oracle")
+        self.calls = 0
+
+    def choose(self, query: Query) -> Answer:
+        self.calls += 1
+        if self.calls % 3 == 0:
+            raise TimeoutError("the model did not answer in time")
+        return self.inner.choose(query)
+
+
+class Outage:
+    """A reasoner that finds nothing from its 3rd call until simulated time `until`, then
+    answers like the oracle."""
+
+    name = "outage"
+
+    def __init__(self, nav_clock: list[float], until: float) -> None:
+        self.inner = make_reasoner("oracle")
+        self.clock, self.until = nav_clock, until
+        self.calls = 0
+
+    def choose(self, query: Query) -> Answer:
+        self.calls += 1
+        if self.calls >= 3 and self.clock[0] < self.until:
+            return Answer(
+                [], np.zeros(query.image.shape[:2], bool), raw="", failure="no drivable area"
+            )
+        return self.inner.choose(query)
+
+
+def test_a_reasoner_failing_every_third_call_never_crashes_a_run() -> None:
+    r = navigator("short", reasoner=Flaky(), max_time=60.0, track_agreement=1.0).run()
+    kinds = {f.kind for f in r.faults}
+    assert "reasoner" in kinds
+    assert r.reached, r.reason
+
+
+def test_a_ten_second_outage_slows_then_stops_and_the_run_goes_on() -> None:
+    clock = [0.0]
+    nav = navigator("short", max_time=60.0, track_agreement=1.0)
+    nav.reasoner = Outage(clock, until=12.0)
+    speeds = []
+    while True:
+        clock[0] = nav.t
+        if not nav.step():
+            break
+        speeds.append((nav.t, abs(nav.state.speed), nav.fault_since))
+    r = nav.outcome
+    assert r is not None
+    faults = [f for f in nav.faults if f.kind == "reasoner"]
+    assert faults and faults[0].message == "no drivable area"
+    # stopped while the outage lasted (after fault_stop_after), moving again after it
+    stopped = [v for t, v, since in speeds if since is not None and t - since > 4.0 and t < 12.0]
+    assert stopped and max(stopped) < 0.05
+    assert max(v for t, v, _ in speeds if t > 14.0) > 1.0
+    assert r[0], r[1]
+
+
+def test_a_frame_with_no_points_is_a_fault_not_a_crash() -> None:
+    world, scen = build("short", 0)
+    nav = Navigator(
+        world,
+        scen,
+        make_segmenter("classical"),
+        make_reasoner("oracle"),
+        config=NavConfig(max_time=3.0),
+        camera=CameraParams(max_range=0.5),  # sees nothing: every frame has no returns
+    )
+    r = nav.run()
+    assert not r.reached and "time limit" in r.reason
+    assert any(f.kind == "no points" for f in r.faults)
+    assert r.distance < 1.0  # it never had a map to drive on
+
+
+def test_demo_writes_pictures_animation_and_metrics(tmp_path: Path) -> None:
+    from PIL import Image
+
+    from offroad.demo import run_demo
+
+    out = run_demo(tmp_path, "short", "oracle", record_every=4)
+    for p in (out.world_png, out.grid_png, out.animation, out.metrics):
+        assert p.exists() and p.stat().st_size > 0
+    m = json.loads(out.metrics.read_text())
+    assert m["reached"] is True and m["scenario"] == "short"
+    with Image.open(out.animation) as gif:
+        assert gif.n_frames >= 5
+
+
+def test_gymnasium_environment_passes_check_env() -> None:
+    from gymnasium.utils.env_checker import check_env
+
+    from offroad.sim.env import OffroadEnv
+
+    env = OffroadEnv("short", camera=CameraParams(width=160, height=90), max_steps=20)
+    check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert obs["image"].shape == (90, 160, 3) and obs["state"].shape == (7,)
+    total = 0.0
+    for _ in range(10):
+        obs, reward, terminated, truncated, info = env.step(np.array([0.0, 1.5], np.float32))
+        total += reward
+        assert not terminated
+    assert total > 0.5  # driving straight ahead along the trail gets closer to the goal
+    with pytest.raises(ValueError, match="^action"):
+        env.step(np.array([np.nan, 0.0]))
