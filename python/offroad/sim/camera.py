@@ -10,7 +10,7 @@ axle, pitched `pitch_deg` down, with no roll: the vehicle is taken as level (its
 pitch or roll with the terrain).
 
 How a frame is rendered (numpy and OpenCV, vectorised: no Python loop over pixels or samples;
-about 40 ms of one core for 640 x 360, see `offroad bench camera`):
+about 35 ms of one core for 640 x 360, see `offroad bench camera`):
 
 1. Ground, marched in a level strip (a y-buffer, as "voxel space" renderers do, but exact for
    a pitched camera). A level camera's image columns are vertical planes through the camera; a
@@ -22,17 +22,19 @@ about 40 ms of one core for 640 x 360, see `offroad bench camera`):
    20 m, 1 % beyond; K is about 250), all columns at once as a (K, Wv) array, each sample
    turned into the tangent of its depression seen from the camera; the running minimum over K
    (nearest first) is the y-buffer: the ray of depression zeta first passes below the ground at
-   the first sample whose running minimum is at most zeta. One `np.searchsorted` of all pixels'
-   keys (column, -zeta) into the running minima's finds that sample for every pixel at once;
-   pixels with none see no ground (sky, or ground past the range).
+   the first sample whose running minimum is at most zeta. `np.searchsorted` of all pixels'
+   keys (column, -zeta) into the running minima's (a few strip columns at a time) finds that
+   sample for every pixel; pixels with none see no ground (sky, or ground past the range).
 2. Each ground pixel is then solved on its own ray: the ray crosses the segment between that
-   sample and the one before it; from that crossing, Newton steps on f(t) = o_z + t d_z -
-   h(o_xy + t d_xy), with h the world's bilinear height and its exact gradient, the step kept
-   within the two samples' bracket; one step on every pixel, up to `NEWTON_EXTRA` more where
-   the height residual was still over `NEWTON_TOL`. The point is o + t d: on the pixel's ray,
-   and on the terrain to well under a millimetre on ordinary ground (a centimetre or two at
-   worst, at grazing angles and where the bilinear surface has a kink, e.g. a ditch's edge).
-   Its label is the world's terrain class at that point, its normal the height field's.
+   sample and the one before it, and that crossing is kept where the ray's height above the
+   terrain there is within `NEWTON_TOL` (1 mm; most pixels). Elsewhere, Newton steps on
+   f(t) = o_z + t d_z - h(o_xy + t d_xy), with h the world's bilinear height and its exact
+   gradient, each kept within the two samples' bracket, until within `NEWTON_TOL` (at most
+   `NEWTON_STEPS`); the few rays still off the ground then (a crossing just outside the
+   bracket, e.g. grazing a trail's 5 cm edge) are searched in a wider window along the ray
+   and bisected. The point is o + t d: exactly on the pixel's ray, and on the terrain to a
+   millimetre nearly everywhere (under a centimetre at worst). Its label is the world's terrain
+   class at that point; its shading normal comes from the height field's central differences.
 3. Rocks (yawed boxes) and trees (a trunk cylinder and a spherical crown) are culled to those
    within range and not behind the camera; each one's bounding box (clipped to the near plane)
    is projected to a pixel rectangle and only that rectangle's rays are cast (slab test,
@@ -46,8 +48,15 @@ about 40 ms of one core for 640 x 360, see `offroad bench camera`):
    `max_range`; pixels with no return get a sky gradient above the horizon and the hazy
    horizon colour below it (distant ground is not rendered).
 5. Noise: the range of each return is perturbed along its ray by a normal error of standard
-   deviation ``noise_a + noise_b * t**2`` (stereo-like), seeded per frame; points and `depth`
-   are the noisy ones, labels and colours are not affected.
+   deviation ``noise_a + noise_b * t**2`` (stereo-like), seeded per frame (by the caller's seed
+   or Generator, else by `CameraParams.seed` and the pose); points and `depth` are the noisy
+   ones, labels and colours are not affected. Returns are cut at `max_range` on the true range,
+   so a noisy range may stray past it.
+
+What a ditch shows is geometry: over a ditch W wide, a camera H above the ground at distance d
+sees its far wall down to about W * H / d below the rim (1.4 m * 1.8 m / 10 m = 0.25 m from 10
+m, on level ground) and its floor only from closer than about W * H / depth (3 m for the
+0.8 m deep ditch); the renderer matches a brute-force ray march there (tests/test_camera.py).
 
 Height lookups go through cv2.remap (bilinear, float weights in OpenCV 5; where an older
 OpenCV quantises the weights, the numpy path is used instead), which is several times faster
@@ -57,7 +66,9 @@ Approximations: a pixel's ray is marched in the strip column nearest its azimuth
 column (half a pixel) away; ground features narrower than the sample spacing can be missed,
 and a ray that grazes a crest by less than a few millimetres may be taken to pass it (both only
 at silhouettes). The vehicle is level (no pitch or roll with the terrain); objects cast no
-shadows; nothing beyond `max_range` is drawn; range noise is independent per pixel.
+shadows; nothing beyond `max_range` is drawn; range noise is independent per pixel. Per-world
+data (the height field's derivatives, the obstacles' bounding boxes) is cached by the world's
+identity: a world's arrays must not be changed after its first frame.
 """
 
 from __future__ import annotations
@@ -282,6 +293,16 @@ def _sky(width: int, height: int, focal: float, pitch_deg: float) -> np.ndarray:
     sky = sky + (HAZE[None, :] - sky) * below
     out = np.repeat(np.round(sky).astype(np.uint8)[:, None, :], width, axis=1)
     out.setflags(write=False)
+    return out
+
+
+@functools.lru_cache(maxsize=8)
+def _sky_planes(width: int, height: int, focal: float, pitch_deg: float) -> list[np.ndarray]:
+    """`_sky`, one contiguous (H, W) plane per channel."""
+    sky = _sky(width, height, focal, pitch_deg)
+    out = [np.ascontiguousarray(sky[..., ch]) for ch in range(3)]
+    for a in out:
+        a.setflags(write=False)
     return out
 
 
@@ -566,11 +587,14 @@ def render(
         np.maximum(t, np.float32(1e-3), out=t)
         px, py, pz = o[0] + t * rdx, o[1] + t * rdy, o[2] + t * rdz
     flat_d[ret] = t
-    points = np.full((h * w, 3), np.nan, np.float32)
-    points[ret, 0], points[ret, 1], points[ret, 2] = px, py, pz
+    planes = []
+    for comp in (px, py, pz):
+        plane = np.full((h, w), np.nan, np.float32)
+        plane.reshape(-1)[ret] = comp
+        planes.append(plane)
     return Frame(
         rgb=rgb,
-        points=points.reshape(h, w, 3),
+        points=cv2.merge(planes),
         labels=labels.reshape(h, w),
         depth=depth,
         pose=cam,
@@ -580,6 +604,7 @@ def render(
 
 _BIG = 256.0  # key offset between strip columns (more than twice the largest |depression|)
 _ZETA_MAX = 100.0  # depressions (tan) are clipped to +-this
+_CHUNK = 6  # strip columns searched at a time
 
 
 @dataclass(frozen=True)
@@ -590,6 +615,7 @@ class _Strip:
     `key` (column * _BIG - depression), its strip column, the tan of its ray's depression
     `zeta`, the horizontal length `hxy` of its unit ray, and the ray's components."""
 
+    chunks: tuple[tuple[int, int, int, int], ...]  # (column from, to, pixel from, to)
     tau: np.ndarray  # (Wv,) float64
     order: np.ndarray  # (H * W,) int64 pixel ids
     key: np.ndarray  # (H * W,) float64, ascending
@@ -615,7 +641,14 @@ def _strip(width: int, height: int, focal: float, pitch_deg: float) -> _Strip:
     zeta = -dz / hxy
     key = col * _BIG - zeta.astype(np.float64)
     order = np.argsort(key, kind="stable")
+    bounds = np.arange(0, n + _CHUNK, _CHUNK).clip(max=n)
+    starts = np.searchsorted(col[order], bounds)
+    chunks = tuple(
+        (int(c0), int(c1), int(q0), int(q1))
+        for c0, c1, q0, q1 in zip(bounds[:-1], bounds[1:], starts[:-1], starts[1:], strict=True)
+    )
     out = _Strip(
+        chunks=chunks,
         tau=taus,
         order=order,
         key=key[order],
@@ -664,7 +697,13 @@ def _ground(world: World, field: _Field, params: CameraParams, cam: CameraPose) 
     m = np.minimum.accumulate(zeta, axis=0)
     # per strip column, the running minimum's keys ascend: column * _BIG - m
     keys = np.arange(wv, dtype=np.float64)[:, None] * _BIG - m.T
-    pos = np.searchsorted(keys.reshape(-1), strip.key)  # column * K + k
+    # column * K + k, searched a few columns at a time (small arrays search faster)
+    flat_keys = keys.reshape(-1)
+    pos = np.empty(len(strip.key), np.int64)
+    for c0, c1, q0, q1 in strip.chunks:
+        k0 = c0 * kn
+        pos[q0:q1] = np.searchsorted(flat_keys[k0 : c1 * kn], strip.key[q0:q1])
+        pos[q0:q1] += k0
     k = pos - strip.col * kn
     hit = np.flatnonzero(k < kn)
     k = k[hit]
@@ -883,36 +922,45 @@ def _objects(
     todo = np.flatnonzero(near & (c0 <= c1) & (r0 <= r1))
     # nearest first, so that farther objects' rays are mostly already beaten
     todo = todo[np.argsort(dist[cand[todo]])]
+    ids = cand[todo]
     ox, oy, oz = (float(c) for c in cam.position)
-    for m in todo:
-        i = int(cand[m])
-        sl = (slice(int(r0[m]), int(r1[m]) + 1), slice(int(c0[m]), int(c1[m]) + 1))
-        dsl = depth[sl]
-        if dsl.max() < dist[i] - objects.radius[i]:
-            continue  # everything there is already nearer than any of it
-        ddx, ddy = rays.xy(rays.a[sl], rays.b[sl])
-        ddz = rays.dz[sl]
-        kind = objects.kinds[i]
-        cx, cy, cz = objects.centre[i]
-        q = (ox - cx, oy - cy, oz - cz)
-        size = objects.size[i]
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for i, ra, rb, ca, cb, nearest, kind, (cx, cy, cz), size, yaw in zip(
+            ids.tolist(),
+            r0[todo].astype(int).tolist(),
+            (r1[todo] + 1).astype(int).tolist(),
+            c0[todo].astype(int).tolist(),
+            (c1[todo] + 1).astype(int).tolist(),
+            (dist[ids] - objects.radius[ids]).tolist(),
+            objects.kinds[ids].tolist(),
+            objects.centre[ids].tolist(),
+            objects.size[ids].tolist(),
+            objects.yaw[ids].tolist(),
+            strict=True,
+        ):
+            sl = (slice(ra, rb), slice(ca, cb))
+            dsl = depth[sl]
+            if dsl.max() < nearest:
+                continue  # everything there is already nearer than any of it
+            ddx, ddy = rays.xy(rays.a[sl], rays.b[sl])
+            ddz = rays.dz[sl]
+            q = (ox - cx, oy - cy, oz - cz)
             if kind == _ROCK:
-                t = _hit_box(q, size, float(objects.yaw[i]), ddx, ddy, ddz)
+                t = _hit_box(q, size, yaw, ddx, ddy, ddz)
             elif kind == _TRUNK:
-                t = _hit_cylinder(q, float(size[0]), float(size[1]), ddx, ddy, ddz)
+                t = _hit_cylinder(q, size[0], size[1], ddx, ddy, ddz)
             else:
-                t = _hit_sphere(q, float(size[0]), ddx, ddy, ddz)
-        if t is None:
-            continue
-        closer = t < dsl
-        dsl[closer] = t[closer]
-        obj[sl][closer] = i
+                t = _hit_sphere(q, size[0], ddx, ddy, ddz)
+            if t is None:
+                continue
+            closer = t < dsl
+            np.copyto(dsl, t, where=closer)
+            np.copyto(obj[sl], i, where=closer, casting="unsafe")
 
 
 def _hit_box(
     q: tuple[float, float, float],
-    half: np.ndarray,
+    half: list[float],
     yaw: float,
     dx: np.ndarray,
     dy: np.ndarray,
@@ -1011,12 +1059,12 @@ def _colour(
     edge = np.clip((t * f32(1.0 / params.max_range) - f32(0.75)) * f32(4.0), 0, 1)
     np.maximum(haze, edge, out=haze)
     gain = tex * shade * (f32(1.0) - haze)
-    img = np.empty((h, w, 3), np.uint8)
-    sky = _sky(w, h, params.focal, params.pitch_deg)
-    for ch in range(3):
-        plane = sky[..., ch].reshape(-1).copy()
-        col = np.take(_BASE[ch], look) * gain + HAZE[ch] * haze
+    planes = []
+    for ch, sky in enumerate(_sky_planes(w, h, params.focal, params.pitch_deg)):
+        plane = sky.copy()
+        col = np.take(_BASE[ch], look) * gain
+        col += HAZE[ch] * haze
         np.clip(col, 0, 255, out=col)
-        plane[ret] = col
-        img[..., ch] = plane.reshape(h, w)
-    return img
+        plane.reshape(-1)[ret] = col
+        planes.append(plane)
+    return cv2.merge(planes)
