@@ -192,9 +192,8 @@ def test_ground_points_lie_on_the_terrain(ditch: bool) -> None:
         ground = f.labels < Terrain.ROCK
         pts = f.points[ground]
         res = np.abs(pts[:, 2] - w.height_at(pts[:, 0], pts[:, 1]))
-        assert res.max() < 0.02, res.max()
+        assert res.max() < 2e-3, res.max()  # NEWTON_TOL, 1 mm, and float32 rounding
         assert np.median(res) < 5e-4
-        assert np.percentile(res, 99) < 2e-3
         # and their labels are the terrain's there
         same = f.labels[ground] == w.terrain_at(pts[:, 0], pts[:, 1])
         assert same.mean() > 0.999

@@ -31,10 +31,11 @@ about 35 ms of one core for 640 x 360, see `offroad bench camera`):
    f(t) = o_z + t d_z - h(o_xy + t d_xy), with h the world's bilinear height and its exact
    gradient, each kept within the two samples' bracket, until within `NEWTON_TOL` (at most
    `NEWTON_STEPS`); the few rays still off the ground then (a crossing just outside the
-   bracket, e.g. grazing a trail's 5 cm edge) are searched in a wider window along the ray
-   and bisected. The point is o + t d: exactly on the pixel's ray, and on the terrain to a
-   millimetre nearly everywhere (under a centimetre at worst). Its label is the world's terrain
-   class at that point; its shading normal comes from the height field's central differences.
+   bracket, e.g. grazing a trail's 5 cm edge or a crest the strip column saw a little higher)
+   are searched in a wider window along the ray, then on to the range, and bisected; a ray
+   that meets no ground there has no ground return. The point is o + t d: on the pixel's ray,
+   and on the terrain to `NEWTON_TOL`. Its label is the world's terrain class at that point;
+   its shading normal comes from the height field's central differences.
 3. Rocks (yawed boxes) and trees (a trunk cylinder and a spherical crown) are culled to those
    within range and not behind the camera; each one's bounding box (clipped to the near plane)
    is projected to a pixel rectangle and only that rectangle's rays are cast (slab test,
@@ -763,11 +764,22 @@ def _ground(world: World, field: _Field, params: CameraParams, cam: CameraPose) 
         t[act] = ta
         act = act[np.abs(residual(ta, act)) > NEWTON_TOL]
     if len(act):  # still off the ground: search a wider window along the ray
-        ta = _first_crossing(
-            field, (ox, oy, oz), gdx[act], gdy[act], gdz[act], t_lo[act], t_hi[act]
-        )
-        found = np.isfinite(ta)
-        t[act[found]] = ta[found]
+        origin = (ox, oy, oz)
+        slack = f32(0.1) + f32(FALLBACK_SLACK) * t_hi[act]
+        lo = np.maximum(t_lo[act] - slack, f32(0.05))
+        hi = t_hi[act] + slack
+        ta = _first_crossing(field, origin, gdx[act], gdy[act], gdz[act], lo, hi)
+        # none there (a ray that grazed a crest in its strip column but passes it): beyond
+        miss = np.flatnonzero(~np.isfinite(ta))
+        if len(miss):
+            far = np.full(len(miss), f32(params.max_range * 1.02 + 0.5))
+            ta[miss] = _first_crossing(
+                field, origin, *(g[act[miss]] for g in (gdx, gdy, gdz)), hi[miss], far
+            )
+        t[act] = ta  # inf where the ray meets no ground within the range
+        keep = np.flatnonzero(np.isfinite(t))
+        if len(keep) < len(t):
+            hit, t, gdx, gdy, gdz = hit[keep], t[keep], gdx[keep], gdy[keep], gdz[keep]
     return _GroundHits(strip.order[hit], t, gdx, gdy, gdz)
 
 
@@ -777,17 +789,14 @@ def _first_crossing(
     dx: np.ndarray,
     dy: np.ndarray,
     dz: np.ndarray,
-    t_lo: np.ndarray,
-    t_hi: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
 ) -> np.ndarray:
     """For the few rays Newton did not settle (where the bracket missed the crossing, e.g.
-    grazing a trail's 5 cm edge): the first range in a window around the bracket, widened by
-    `FALLBACK_SLACK` of the range, where the ray passes below the ground, by `FALLBACK_STEPS`
-    steps and bisection; inf where the window holds none."""
+    grazing a trail's 5 cm edge): the first range in [lo, hi] where the ray passes below the
+    ground, by `FALLBACK_STEPS` steps and bisection; inf where there is none, or where the ray
+    is below the ground already at `lo`."""
     f32 = np.float32
-    slack = f32(0.1) + f32(FALLBACK_SLACK) * t_hi
-    lo = np.maximum(t_lo - slack, f32(0.05))
-    hi = t_hi + slack
     frac = np.linspace(0.0, 1.0, FALLBACK_STEPS, dtype=f32)
     ts = lo[:, None] + (hi - lo)[:, None] * frac[None, :]  # (n, S)
 
