@@ -93,4 +93,10 @@ def verdicts(rows: list[Row]) -> list[str]:
             out.append(f"{verdict}: {size} median {r.median:.1f} ms <= {TARGET_MS:g} ms")
         else:
             out.append(f"{size}: median {r.median:.1f} ms (the target is for 640 x 360)")
+        cpu = statistics.median(r.cpu_ms)
+        if r.median > 1.3 * cpu:
+            out.append(
+                f"note: {size} spent a median {cpu:.1f} ms of CPU per frame; the wall time is "
+                f"{r.median / cpu:.1f}x that, so the core was shared with other work"
+            )
     return out
