@@ -41,10 +41,11 @@ def test_a_ditch_labelled_drivable_becomes_occupied() -> None:
         if not expect_hazard:
             assert up.hazards_added == 0 and len(rows) == 0
         else:
-            # the rim and floor rows of the trench (y 2.8..3.8 m: rows 14..19), nothing else
+            # the rim and floor rows of the trench (y 2.8..3.8 m: rows 14..18), grown by
+            # two rows each way, nothing else
             assert up.hazards_added > 0
-            assert set(rows.tolist()) <= set(range(14, 19))
-            assert {14, 18} <= set(rows.tolist())
+            assert set(rows.tolist()) <= set(range(12, 21))
+            assert {12, 20} <= set(rows.tolist())
 
 
 def test_a_wall_inside_one_cell_is_a_hazard() -> None:

@@ -61,6 +61,7 @@ class NavConfig:
     replan_margin: float = 0.15  # keep the global path unless blocked or 15 % (+2 m) longer
     local_window: float = 30.0  # metres: Hybrid A*'s square window along the global path
     local_time_limit: float = 0.4  # seconds per Hybrid A* search
+    tight_time_limit: float = 1.5  # seconds for the margin-free search of a stopped vehicle
     plan_steer: float = 0.45  # rad: Hybrid A*'s steering limit, under the vehicle's 0.5
     plan_margin: float = 0.25  # metres added around the footprint Hybrid A* plans with
     obstacle_weight: float = 1.0  # Hybrid A*'s cost per metre driven near obstacles
@@ -88,6 +89,7 @@ class NavConfig:
             "local_time_limit",
             "fault_stop_after",
             "plan_steer",
+            "tight_time_limit",
             "recovery_after",
             "recovery_radius",
         ):

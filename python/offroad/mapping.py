@@ -50,17 +50,21 @@ class GeometryCheck:
     (the grid's per-cell lowest and highest z over every frame): a cell is a hazard when its
     points spread over more than `max_spread` metres (a wall, a rock's side, a ditch's wall), or
     when its lowest point lies more than `max_step` above or below a neighbour's (a step, a
-    ditch's rim or floor). Cells with fewer than `min_points` points are not judged."""
+    ditch's rim or floor); hazards are grown by `grow` cells. Cells with fewer than
+    `min_points` points are not judged."""
 
     max_step: float = 0.2  # metres between 8-neighbours' lowest points
     max_spread: float = 0.3  # metres between a cell's lowest and highest point
     min_points: int = 2
+    grow: int = 2  # cells: hazards are grown by this many cells each way
 
     def __post_init__(self) -> None:
         for name in ("max_step", "max_spread"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a positive number of metres, got {v!r}")
+        if not (isinstance(self.grow, int) and self.grow >= 0):
+            raise ValueError(f"grow: expected a non-negative number of cells, got {self.grow!r}")
         if not (isinstance(self.min_points, int) and self.min_points >= 1):
             raise ValueError(f"min_points: expected a positive integer, got {self.min_points!r}")
 
@@ -74,7 +78,12 @@ class GeometryCheck:
         down = cv2.erode(np.where(seen, lo, np.inf).astype(np.float32), ring)
         with np.errstate(invalid="ignore"):
             step = seen & ((up - lo > self.max_step) | (lo - down > self.max_step))
-        return spread | step
+        hazard = spread | step
+        if self.grow > 0:
+            # A step is seen from one side: its unseen side (a ditch's near half) lies next to it.
+            k = 2 * self.grow + 1
+            hazard = cv2.dilate(hazard.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+        return hazard
 
 
 @dataclass

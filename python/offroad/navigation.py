@@ -184,6 +184,14 @@ class Navigator:
             obstacle_weight=cfg.obstacle_weight,
             obstacle_distance=1.0,
         )
+        # When that finds nothing and the vehicle has stopped (a turn in a tight spot, say):
+        # the footprint without the margin, and a longer search.
+        exact = VehicleParams(
+            v.wheelbase, min(v.max_steer, cfg.plan_steer), v.length, v.width, v.rear_overhang
+        )
+        self.tight_planner = HybridAStar(
+            exact, time_limit=cfg.tight_time_limit, obstacle_weight=cfg.obstacle_weight
+        )
         self.follower = PathFollower(self.bicycle)
         self.state = VehicleState(*scenario.start, speed=0.0, steer=0.0)
         self.goal_cell = tuple(
@@ -211,6 +219,7 @@ class Navigator:
         self.perception_ticks = 0
         self.blocked_since: float | None = None
         self.recoveries = 0
+        self._tight_at = -math.inf
         self.reasoner_calls = 0
         offsets = footprint_points(self.vehicle)
         self._footprint = offsets
@@ -433,10 +442,19 @@ class Navigator:
             )
             self.trajectory = local.trajectory
         except NoPathError as e:
-            # Keep to the last trajectory while it stays clear; otherwise stop.
+            # Keep to the last trajectory while it stays clear; when stopped, try the tight
+            # planner; otherwise stop.
             self._fault("no local plan", str(e))
             if not self._still_clear(self.trajectory):
                 self.trajectory = None
+                if abs(self.state.speed) < 0.1 and self.t - self._tight_at >= 2.0:
+                    self._tight_at = self.t  # at most every 2 s: it is a long search
+                    try:
+                        self.trajectory = self.tight_planner.plan_along(
+                            self.grid, self.state.pose, self.global_path, self.config.local_window
+                        ).trajectory
+                    except NoPathError as e2:
+                        self._fault("no local plan", f"tight: {e2}")
         self._timed("local", t0)
         if self.trajectory is None:
             return
