@@ -28,7 +28,7 @@ setup: $(STAMP)
 	VIRTUAL_ENV=$(CURDIR)/$(VENV) $(VENV)/bin/maturin develop --release -q
 
 demo: setup
-	$(VENV)/bin/offroad example --out out/example
+	$(VENV)/bin/offroad demo --out out/demo
 
 test: setup
 	cargo fmt --all -- --check

@@ -33,7 +33,15 @@ from offroad.mapping import GeometryCheck, Mapper
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter
 from offroad.perception.tracking import DrivableTracker, Propagator, make_propagator
-from offroad.planner import OCCUPIED, UNKNOWN, DStarLite, HybridAStar, NoPathError, VehicleParams
+from offroad.planner import (
+    FREE,
+    OCCUPIED,
+    UNKNOWN,
+    DStarLite,
+    HybridAStar,
+    NoPathError,
+    VehicleParams,
+)
 from offroad.sim.camera import CameraParams, Frame, render
 from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_points, step
 from offroad.sim.world import Scenario, World
@@ -221,8 +229,8 @@ class Navigator:
         self.recoveries = 0
         self._tight_at = -math.inf
         self.reasoner_calls = 0
-        offsets = footprint_points(self.vehicle)
-        self._footprint = offsets
+        self._footprint = footprint_points(self.vehicle)
+        self._fine_footprint = footprint_points(self.vehicle, spacing=0.1)
 
     # -- helpers ---------------------------------------------------------------------------
 
@@ -436,10 +444,19 @@ class Navigator:
             self.trajectory = None
             return
         t0 = time.perf_counter()
+        self._clear_under_vehicle()
         try:
-            local = self.local_planner.plan_along(
-                self.grid, self.state.pose, self.global_path, window=self.config.local_window
-            )
+            try:
+                local = self.local_planner.plan_along(
+                    self.grid, self.state.pose, self.global_path, window=self.config.local_window
+                )
+            except NoPathError as e:
+                if e.reason != "start_in_collision":
+                    raise
+                # The margin around the vehicle touches an obstacle: plan without it.
+                local = self.tight_planner.plan_along(
+                    self.grid, self.state.pose, self.global_path, window=self.config.local_window
+                )
             self.trajectory = local.trajectory
         except NoPathError as e:
             # Keep to the last trajectory while it stays clear; when stopped, try the tight
@@ -482,6 +499,23 @@ class Navigator:
         if length > cost * (1.0 + self.config.replan_margin) + 2.0:
             return cells
         return rest
+
+    def _clear_under_vehicle(self) -> None:
+        """The cells under the vehicle's footprint are passable (it stands on them): labels
+        that called them obstacles are overruled, the geometric check's hazards are not."""
+        s = self.state
+        c, sn = math.cos(s.heading), math.sin(s.heading)
+        p = self._fine_footprint
+        xy = np.column_stack([s.x + c * p[:, 0] - sn * p[:, 1], s.y + sn * p[:, 0] + c * p[:, 1]])
+        cells = np.unique(self.grid.world_to_cells(xy), axis=0)
+        cells = cells[self.grid.contains(cells)]
+        values = self.grid.to_array()[cells[:, 1], cells[:, 0]]
+        cells = cells[values == OCCUPIED]
+        if len(cells) and self.mapper.geometry is not None:
+            hazard = self.mapper.geometry.hazards(self.grid)
+            cells = cells[~hazard[cells[:, 1], cells[:, 0]]]
+        if len(cells):
+            self.grid.set_cells(cells, FREE)
 
     def _still_clear(self, trajectory: np.ndarray | None) -> bool:
         """Whether the rest of `trajectory` (from the pose nearest the vehicle) is still
