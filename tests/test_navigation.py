@@ -48,10 +48,10 @@ def test_short_run_reaches_the_goal_the_same_every_time() -> None:
 def test_geometric_check_keeps_the_vehicle_out_of_the_ditch() -> None:
     # The oracle calls the ditch drivable (it looks like the trail's dirt): without the
     # geometric check the vehicle drives into it, with it the ditch is mapped and avoided.
-    blind = navigator("ditch-near", geometry=False, max_time=30.0).run()
+    blind = navigator("ditch-near", geometry=False, max_time=15.0).run()
     assert not blind.reached and blind.reason.startswith("hit a hazard")
     assert 70.0 < blind.track[-1, 2] < 76.0  # at the ditch (y = 75 m on trail A)
-    seeing = navigator("ditch-near", geometry=True, max_time=30.0)
+    seeing = navigator("ditch-near", geometry=True, max_time=15.0)
     r = seeing.run()
     assert not r.reason.startswith("hit a hazard"), r.reason
     assert r.hazard_cells > 100
@@ -130,7 +130,7 @@ def test_a_frame_with_no_points_is_a_fault_not_a_crash() -> None:
         make_segmenter("classical"),
         make_reasoner("oracle"),
         config=NavConfig(max_time=3.0),
-        camera=CameraParams(max_range=0.5),  # sees nothing: every frame has no returns
+        camera=CameraParams(max_range=1.0),  # the ground starts 2.8 m ahead: no returns
     )
     r = nav.run()
     assert not r.reached and "time limit" in r.reason

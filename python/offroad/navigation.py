@@ -227,6 +227,7 @@ class Navigator:
         self.perception_ticks = 0
         self.blocked_since: float | None = None
         self.recoveries = 0
+        self.frames_mapped = 0
         self._tight_at = -math.inf
         self.reasoner_calls = 0
         self._footprint = footprint_points(self.vehicle)
@@ -278,8 +279,10 @@ class Navigator:
 
     def speed_limit(self) -> float:
         """The cruise speed, less while perception is failing, 0 once it has failed for
-        `fault_stop_after` seconds."""
+        `fault_stop_after` seconds or before any frame has been mapped."""
         cfg = self.config
+        if self.frames_mapped == 0:
+            return 0.0  # no frame has been mapped yet: nothing to drive on
         if self.fault_since is None:
             return cfg.cruise_speed
         if self.t - self.fault_since >= cfg.fault_stop_after:
@@ -336,6 +339,12 @@ class Navigator:
         asked = False
         ok = True
         t0 = time.perf_counter()
+        if not np.isfinite(frame.points).any():
+            # Nothing seen (a blinded or failed sensor): nothing to ask about or to map.
+            self._fault("no points", "the frame has no returns")
+            self._timed("track", t0)
+            self.plan()
+            return
         try:
             if self.tracker.frames > 0 and self.drivable is None:
                 # The first frames' reasoner calls all failed: start the track again.
@@ -361,18 +370,15 @@ class Navigator:
             segmentation()
 
         if ok and self.drivable is not None:
-            if not np.isfinite(frame.points).any():
-                ok = False
-                self._fault("no points", "the frame has no returns")
-            else:
-                t0 = time.perf_counter()
-                points = frame.points
-                if self.config.unjudged_unknown and seg is not None:
-                    # Pixels in none of the numbered masks were never judged: no evidence.
-                    judged = np.any(seg.regions.masks, axis=0)
-                    points = np.where(judged[..., None], points, np.float32(np.nan))
-                self.mapper.add_frame(points, self.drivable, self.state.pose[:2])
-                self._timed("map", t0)
+            t0 = time.perf_counter()
+            points = frame.points
+            if self.config.unjudged_unknown and seg is not None:
+                # Pixels in none of the numbered masks were never judged: no evidence.
+                judged = np.any(seg.regions.masks, axis=0)
+                points = np.where(judged[..., None], points, np.float32(np.nan))
+            self.mapper.add_frame(points, self.drivable, self.state.pose[:2])
+            self.frames_mapped += 1
+            self._timed("map", t0)
         if ok:
             self.fault_since = None
         self.plan()

@@ -7,7 +7,8 @@ acceleration (m/s^2, clipped to the limits) for `control_steps` bicycle steps, t
 camera. Reward: metres of progress toward the goal this step, -10 on touching a hazard, +10 on
 reaching the goal. Terminated on the goal or a hazard; truncated after `max_steps`.
 Observation: {"image": (H, W, 3) uint8 RGB, "state": [x, y, heading, speed, steer, goal_dx,
-goal_dy] float32}. `info` carries the frame's point cloud and ground-truth labels.
+goal_dy] float32}. `info` carries the ground-truth labels; `env.frame` is the whole last
+camera `Frame` (its point cloud too).
 """
 
 from __future__ import annotations
@@ -81,11 +82,12 @@ class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     def _info(self) -> dict[str, Any]:
         assert self._frame is not None
-        return {
-            "points": self._frame.points,
-            "labels": self._frame.labels,
-            "distance_to_goal": self._distance(),
-        }
+        return {"labels": self._frame.labels, "distance_to_goal": self._distance()}
+
+    @property
+    def frame(self) -> Frame | None:
+        """The last rendered camera frame (RGB, point cloud, labels)."""
+        return self._frame
 
     def _distance(self) -> float:
         return math.hypot(self.state.x - self.scen.goal[0], self.state.y - self.scen.goal[1])
