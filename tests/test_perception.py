@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from skimage.segmentation import felzenszwalb
 from typer.testing import CliRunner
 
 from offroad.cli import app
@@ -30,6 +31,7 @@ from offroad.perception import (
     scaled_area_threshold,
     segment_frame,
 )
+from offroad.perception.classical import refine_boundaries, split_and_merge
 from offroad.perception.masks import anchor
 
 DATA = datasets.default_root()
@@ -248,6 +250,71 @@ def test_bad_images_and_points() -> None:
             seg.segment(image, bad)
     with pytest.raises(ValueError, match="^work_width"):
         ClassicalSegmenter(work_width=4)
+    for kw, arg in [
+        ({"fine_scale": -1.0}, "fine_scale"),
+        ({"split": float("nan")}, "split"),
+        ({"fine_min_size": 0}, "fine_min_size"),
+        ({"min_area": 1.5}, "min_area"),
+        ({"max_segments": 0}, "max_segments"),
+        ({"refine_width": 0}, "refine_width"),
+    ]:
+        with pytest.raises(ValueError, match=f"^{arg}"):
+            ClassicalSegmenter(**kw)
+
+
+def test_without_splitting_and_refining_it_is_the_plain_graph_segmentation() -> None:
+    image, _ = synthetic_scene()
+    h, w = image.shape[:2]
+    small = cv2.resize(image, (160, 90), interpolation=cv2.INTER_AREA)
+    lab = cv2.cvtColor(small, cv2.COLOR_RGB2LAB).astype(np.float64)
+    lab[..., 0] *= 0.7
+    plain = felzenszwalb(lab, scale=8000.0, sigma=1.2, min_size=300, channel_axis=2)
+    expected = cv2.resize(plain.astype(np.int32), (w, h), interpolation=cv2.INTER_NEAREST)
+    got = ClassicalSegmenter(fine_scale=None, refine_width=None).labels(image)
+    np.testing.assert_array_equal(got, expected)
+
+
+def test_split_and_merge_keeps_clear_splits_and_merges_the_rest() -> None:
+    # One coarse segment; four fine pieces: left (dark), right (bright), a sliver of the
+    # right's colour (too small to stay), and a strip like the left one (merges back).
+    h, w = 20, 40
+    coarse = np.zeros((h, w), np.int64)
+    fine = np.zeros((h, w), np.int64)
+    fine[:, 20:] = 1
+    fine[:2, 20:22] = 2
+    fine[:, 10:14] = 3
+    rng = np.random.default_rng(1)
+    feat = rng.normal(0, 2, (h, w, 3))
+    feat[:, 20:] += 60.0
+    out = split_and_merge(coarse, fine, feat, min_area=10, split=4.0, max_segments=24)
+    assert out.max() == 1  # two segments: left and right
+    assert len(np.unique(out[:, :20])) == 1 and len(np.unique(out[:, 20:])) == 1
+    assert out[0, 0] != out[0, 39]
+    # A cap of one segment merges even clear splits; another coarse segment is never touched.
+    assert split_and_merge(coarse, fine, feat, 10, 4.0, max_segments=1).max() == 0
+    two = coarse.copy()
+    two[:, 30:] = 1
+    out = split_and_merge(two, fine, feat, 10, 4.0, max_segments=1)
+    for c in (0, 1):  # every segment lies in one coarse segment
+        assert len(np.unique(out[two == c])) == 1
+    # With seeds, the right half (no seed on it) joins the left one despite the colour.
+    out = split_and_merge(coarse, fine, feat, 10, 4.0, 24, seeds=(np.array([5]), np.array([5])))
+    assert out.max() == 0
+
+
+def test_boundaries_are_refined_at_the_larger_size() -> None:
+    # Two noisy colours split by a slanted line; the small copy's staircase is smoothed out.
+    h, w = 90, 160
+    ys, xs = np.mgrid[0 : 2 * h, 0 : 2 * w]
+    truth = xs > 0.7 * ys + 60
+    noise = np.random.default_rng(0).normal(0, 8, (2 * h, 2 * w, 3))
+    big = np.where(truth[..., None], 170.0, 60.0) + noise
+    lab = cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA)
+    seg = (lab[..., 0] > 115).astype(np.int32)
+    plain = cv2.resize(seg, (2 * w, 2 * h), interpolation=cv2.INTER_NEAREST).astype(bool)
+    refined = refine_boundaries(seg, lab, big).astype(bool)
+    assert refined.shape == truth.shape
+    assert (refined != truth).sum() < 0.2 * (plain != truth).sum()
 
 
 # --- real frames: what a perfect reasoner could get ------------------------------------------
@@ -255,16 +322,19 @@ def test_bad_images_and_points() -> None:
 
 @needs_data
 def test_upper_bounds_on_real_frames() -> None:
-    """Measured: ORFD single 0.79, best 3 0.86, any 0.86, 9.7 masks a frame (at most 11);
-    RUGD 0.42, 0.71, 0.90, 14.3 masks (at most 20). The thresholds sit a little under."""
+    """Measured: ORFD single 0.80, best 3 0.89, any 0.89, 11.0 masks a frame (at most 14);
+    RUGD 0.42, 0.71, 0.93, 15.2 masks (at most 23); RELLIS-3D 0.32, 0.56, 0.66, 18 masks. The
+    thresholds sit a little under."""
     seg = make_segmenter("classical")
     orfd = ev.evaluate(seg, datasets.orfd())
     rugd = ev.evaluate(seg, datasets.rugd())
-    assert len(orfd) == 3 and len(rugd) == 16
-    o, r = ev.mean(orfd), ev.mean(rugd)
-    assert o.best3 >= 0.83 and o.any_union >= 0.83 and o.single >= 0.75
-    assert r.best3 >= 0.67 and r.any_union >= 0.88 and r.single >= 0.38
-    assert max(b.masks for b in orfd + rugd) <= 25
+    rellis = ev.evaluate(seg, datasets.rellis3d())
+    assert len(orfd) == 3 and len(rugd) == 16 and len(rellis) == 1
+    o, r, e = ev.mean(orfd), ev.mean(rugd), ev.mean(rellis)
+    assert o.best3 >= 0.87 and o.any_union >= 0.87 and o.single >= 0.77
+    assert r.best3 >= 0.68 and r.any_union >= 0.91 and r.single >= 0.39
+    assert e.best3 >= 0.52 and e.any_union >= 0.62
+    assert max(b.masks for b in orfd + rugd + rellis) <= 25
 
 
 def test_bounds_are_exact_for_disjoint_masks() -> None:
