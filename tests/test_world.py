@@ -96,4 +96,3 @@ def test_bad_arguments() -> None:
         make_world(0, resolution=0.0)
     with pytest.raises(ValueError, match="^scenario"):
         build("nowhere")
-
