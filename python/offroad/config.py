@@ -60,6 +60,8 @@ class NavConfig:
     obstacle_range: float = 8.0  # metres: farther points labelled not drivable are not mapped
     replan_margin: float = 0.15  # keep the global path unless blocked or 15 % (+2 m) longer
     local_window: float = 30.0  # metres: Hybrid A*'s square window along the global path
+    local_max_age: float = 1.0  # seconds a local trajectory is kept while clear (manoeuvres:
+    local_keep_remaining: float = 6.0  # till done) and longer than this many metres
     local_time_limit: float = 0.4  # seconds per Hybrid A* search
     tight_time_limit: float = 1.5  # seconds for the margin-free search of a stopped vehicle
     plan_steer: float = 0.45  # rad: Hybrid A*'s steering limit, under the vehicle's 0.5
@@ -87,6 +89,8 @@ class NavConfig:
             "obstacle_range",
             "local_window",
             "local_time_limit",
+            "local_max_age",
+            "local_keep_remaining",
             "fault_stop_after",
             "plan_steer",
             "tight_time_limit",

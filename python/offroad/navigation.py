@@ -229,6 +229,7 @@ class Navigator:
         self.recoveries = 0
         self.frames_mapped = 0
         self._tight_at = -math.inf
+        self._trajectory_t = -math.inf
         self.reasoner_calls = 0
         self._footprint = footprint_points(self.vehicle)
         self._fine_footprint = footprint_points(self.vehicle, spacing=0.1)
@@ -451,6 +452,9 @@ class Navigator:
             return
         t0 = time.perf_counter()
         self._clear_under_vehicle()
+        if self._keep_trajectory():
+            self._timed("local", t0)
+            return
         try:
             try:
                 local = self.local_planner.plan_along(
@@ -464,6 +468,7 @@ class Navigator:
                     self.grid, self.state.pose, self.global_path, window=self.config.local_window
                 )
             self.trajectory = local.trajectory
+            self._trajectory_t = self.t
         except NoPathError as e:
             # Keep to the last trajectory while it stays clear; when stopped, try the tight
             # planner; otherwise stop.
@@ -476,6 +481,7 @@ class Navigator:
                         self.trajectory = self.tight_planner.plan_along(
                             self.grid, self.state.pose, self.global_path, self.config.local_window
                         ).trajectory
+                        self._trajectory_t = self.t
                     except NoPathError as e2:
                         self._fault("no local plan", f"tight: {e2}")
         self._timed("local", t0)
@@ -523,6 +529,26 @@ class Navigator:
         if len(cells):
             self.grid.set_cells(cells, FREE)
 
+    def _keep_trajectory(self) -> bool:
+        """Whether to go on with the current local trajectory instead of planning anew: it is
+        still clear, and either it is a manoeuvre (it changes direction) not yet done, or it
+        is younger than `local_max_age` with more than `local_keep_remaining` metres to go.
+        Replanning every tick makes a vehicle dither between manoeuvres that each start with a
+        different nudge."""
+        tr, cfg = self.trajectory, self.config
+        if tr is None or self.follower.done or not self._still_clear(tr):
+            return False
+        d = np.hypot(tr[:, 0] - self.state.x, tr[:, 1] - self.state.y)
+        k = int(np.argmin(d))
+        remaining = (
+            float(np.hypot(*np.diff(tr[k:, :2], axis=0).T).sum()) if k < len(tr) - 1 else 0.0
+        )
+        if len(np.unique(tr[:, 3])) > 1 and remaining > 0.5:
+            return True
+        return (
+            self.t - self._trajectory_t < cfg.local_max_age and remaining > cfg.local_keep_remaining
+        )
+
     def _still_clear(self, trajectory: np.ndarray | None) -> bool:
         """Whether the rest of `trajectory` (from the pose nearest the vehicle) is still
         collision-free on the map."""
@@ -531,7 +557,7 @@ class Navigator:
         d = np.hypot(trajectory[:, 0] - self.state.x, trajectory[:, 1] - self.state.y)
         rest = trajectory[int(np.argmin(d)) :: 5]
         return len(rest) > 1 and not any(
-            self.local_planner.collides(self.grid, p[:3]) for p in rest
+            self.tight_planner.collides(self.grid, p[:3]) for p in rest
         )
 
     # -- the control step -----------------------------------------------------------------
