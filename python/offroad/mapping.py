@@ -68,8 +68,9 @@ class GeometryCheck:
         if not (isinstance(self.min_points, int) and self.min_points >= 1):
             raise ValueError(f"min_points: expected a positive integer, got {self.min_points!r}")
 
-    def hazards(self, grid: OccupancyGrid) -> np.ndarray:
-        """The hazard cells of `grid`, as an (H, W) bool array indexed [iy, ix]."""
+    def hazards(self, grid: OccupancyGrid, grow: bool = True) -> np.ndarray:
+        """The hazard cells of `grid`, as an (H, W) bool array indexed [iy, ix] (grown by
+        `self.grow` cells unless `grow` is False)."""
         lo, hi, count = grid.height_stats()
         seen = count >= self.min_points
         spread = seen & (np.nan_to_num(hi - lo) > self.max_spread)
@@ -79,7 +80,7 @@ class GeometryCheck:
         with np.errstate(invalid="ignore"):
             step = seen & ((up - lo > self.max_step) | (lo - down > self.max_step))
         hazard = spread | step
-        if self.grow > 0:
+        if grow and self.grow > 0:
             # A step is seen from one side: its unseen side (a ditch's near half) lies next to it.
             k = 2 * self.grow + 1
             hazard = cv2.dilate(hazard.astype(np.uint8), np.ones((k, k), np.uint8)) > 0

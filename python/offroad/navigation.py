@@ -40,6 +40,7 @@ from offroad.planner import (
     DStarLite,
     HybridAStar,
     NoPathError,
+    OccupancyGrid,
     VehicleParams,
 )
 from offroad.sim.camera import CameraParams, Frame, render
@@ -479,7 +480,10 @@ class Navigator:
                     self._tight_at = self.t  # at most every 2 s: it is a long search
                     try:
                         self.trajectory = self.tight_planner.plan_along(
-                            self.grid, self.state.pose, self.global_path, self.config.local_window
+                            self._unstuck_grid(),
+                            self.state.pose,
+                            self.global_path,
+                            self.config.local_window,
                         ).trajectory
                         self._trajectory_t = self.t
                     except NoPathError as e2:
@@ -514,7 +518,8 @@ class Navigator:
 
     def _clear_under_vehicle(self) -> None:
         """The cells under the vehicle's footprint are passable (it stands on them): labels
-        that called them obstacles are overruled, the geometric check's hazards are not."""
+        that called them obstacles are overruled, and so is the margin the geometric check grows
+        its hazards by; the hazards themselves are not."""
         s = self.state
         c, sn = math.cos(s.heading), math.sin(s.heading)
         p = self._fine_footprint
@@ -524,10 +529,31 @@ class Navigator:
         values = self.grid.to_array()[cells[:, 1], cells[:, 0]]
         cells = cells[values == OCCUPIED]
         if len(cells) and self.mapper.geometry is not None:
-            hazard = self.mapper.geometry.hazards(self.grid)
+            hazard = self.mapper.geometry.hazards(self.grid, grow=False)
             cells = cells[~hazard[cells[:, 1], cells[:, 0]]]
         if len(cells):
             self.grid.set_cells(cells, FREE)
+
+    def _unstuck_grid(self) -> OccupancyGrid:
+        """A copy of the map with every cell within 0.1 m of the vehicle's footprint free, for
+        the tight planner to find a way out from where the vehicle stands (the mapped hazards
+        are coarser than the obstacles they stand for: a vehicle beside a tree may overlap its
+        cells)."""
+        cells = self.grid.to_array()
+        s = self.state
+        c, sn = math.cos(s.heading), math.sin(s.heading)
+        v = self.vehicle
+        grown = VehicleParams(
+            v.wheelbase, v.max_steer, v.length + 0.2, v.width + 0.2, v.rear_overhang + 0.1
+        )
+        p = footprint_points(grown, spacing=0.1)
+        xy = np.column_stack([s.x + c * p[:, 0] - sn * p[:, 1], s.y + sn * p[:, 0] + c * p[:, 1]])
+        under = self.grid.world_to_cells(xy)
+        under = under[self.grid.contains(under)]
+        cells[under[:, 1], under[:, 0]] = np.where(
+            cells[under[:, 1], under[:, 0]] == OCCUPIED, FREE, cells[under[:, 1], under[:, 0]]
+        )
+        return OccupancyGrid.from_array(cells, self.grid.cell_size, self.grid.origin)
 
     def _keep_trajectory(self) -> bool:
         """Whether to go on with the current local trajectory instead of planning anew: it is
