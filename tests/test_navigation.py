@@ -169,3 +169,34 @@ def test_gymnasium_environment_passes_check_env() -> None:
     assert total > 0.5  # driving straight ahead along the trail gets closer to the goal
     with pytest.raises(ValueError, match="^action"):
         env.step(np.array([np.nan, 0.0]))
+
+
+def test_oracle_on_simulated_scenes() -> None:
+    # The oracle answers from the simulator's labels: on frames along trail A, the union of
+    # the masks it picks covers the drivable ground within 15 m closely; with its error model
+    # it drops or adds masks, the same way for the same seed.
+    from offroad.perception.pipeline import segment_frame
+    from offroad.sim.camera import render
+    from offroad.vlm.ask import ask
+
+    world, _ = build("trail-north", 0)
+    a = world.trails["A"]
+    segmenter = make_segmenter("classical")
+    ious, noisy = [], []
+    for y in (10.0, 35.0, 80.0, 95.0):
+        k = int(np.argmin(np.abs(a[:, 1] - y)))
+        d = a[k + 3] - a[k - 3]
+        pose = (float(a[k, 0]), float(a[k, 1]), float(np.arctan2(d[1], d[0])))
+        f = render(world, pose)
+        seg = segment_frame(segmenter, f.rgb)
+        near = np.hypot(f.points[..., 0] - pose[0], f.points[..., 1] - pose[1]) < 15.0
+        answer = ask(make_reasoner("oracle"), f.rgb, seg, labels=f.drivable)
+        assert answer.failure is None and answer.ids
+        m, t = answer.mask, f.drivable
+        ious.append((m & t & near).sum() / ((m | t) & near).sum())
+        runs = [ask(make_reasoner("oracle:0.3:7"), f.rgb, seg, labels=t).ids for _ in range(2)]
+        assert runs[0] == runs[1]
+        noisy.append(runs[0] != answer.ids)
+    print("oracle IoU within 15 m:", np.round(ious, 3))
+    assert min(ious) > 0.8 and float(np.mean(ious)) > 0.88, ious
+    assert any(noisy)
