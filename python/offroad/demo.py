@@ -85,7 +85,7 @@ def _map_panel(nav: Navigator, snap: Snapshot, size: int) -> np.ndarray:
     )
 
 
-def animation_frame(nav: Navigator, snap: Snapshot, height: int = 270) -> np.ndarray:
+def animation_frame(nav: Navigator, snap: Snapshot, height: int = 240) -> np.ndarray:
     """The camera view (numbered masks, drivable area tinted) beside the map, RGB."""
     rgb = snap.frame.rgb
     view = annotate(rgb, snap.segmentation.regions) if snap.segmentation is not None else rgb.copy()
@@ -103,7 +103,30 @@ def animation_frame(nav: Navigator, snap: Snapshot, height: int = 270) -> np.nda
     return np.hstack([left, _map_panel(nav, snap, height)])
 
 
-def write_outputs(nav: Navigator, result: RunResult, out: Path) -> DemoOutputs:
+class Animation:
+    """Collects animation frames as they happen (the map as it was then), at most `max_frames`:
+    past that every other frame is dropped and only every other snapshot kept from then on, so
+    a long run's memory stays bounded."""
+
+    def __init__(self, max_frames: int = 240, height: int = 240):
+        self.max_frames, self.height = max_frames, height
+        self.frames: list[Image.Image] = []
+        self.every = 1
+        self._seen = 0
+
+    def __call__(self, nav: Navigator, snap: Snapshot) -> None:
+        self._seen += 1
+        if (self._seen - 1) % self.every:
+            return
+        self.frames.append(Image.fromarray(animation_frame(nav, snap, self.height)))
+        if len(self.frames) > self.max_frames:
+            self.frames = self.frames[::2]
+            self.every *= 2
+
+
+def write_outputs(
+    nav: Navigator, result: RunResult, out: Path, animation_frames: Animation | None = None
+) -> DemoOutputs:
     """Writes world.png, grid.png, animation.gif and metrics.json into `out`."""
     out.mkdir(parents=True, exist_ok=True)
     world_png, grid_png = out / "world.png", out / "grid.png"
@@ -112,9 +135,9 @@ def write_outputs(nav: Navigator, result: RunResult, out: Path) -> DemoOutputs:
         raise OSError(f"out: could not write {world_png}")
     grid = grid_image(nav.grid, nav.state.pose, nav.global_path, None)
     flip = nav.grid.height - 1
-    for snap in nav.snapshots:
-        if snap.local is not None and len(snap.local) > 1:
-            cells = nav.grid.world_to_cells(np.ascontiguousarray(snap.local[:, :2]))
+    for local in nav.local_history:
+        if len(local) > 1:
+            cells = nav.grid.world_to_cells(np.ascontiguousarray(local[:, :2]))
             pts = np.column_stack([cells[:, 0], flip - cells[:, 1]]).astype(np.int32)
             cv2.polylines(grid, [pts.reshape(-1, 1, 2)], False, (0, 160, 0), 1, cv2.LINE_AA)
     if len(result.track) > 1:
@@ -124,9 +147,10 @@ def write_outputs(nav: Navigator, result: RunResult, out: Path) -> DemoOutputs:
     if not cv2.imwrite(str(grid_png), grid):
         raise OSError(f"out: could not write {grid_png}")
     animation = out / "animation.gif"
-    frames = [Image.fromarray(animation_frame(nav, s)) for s in nav.snapshots]
+    frames = animation_frames.frames if animation_frames is not None else []
     if frames:
-        step_s = nav.config.dt * nav.config.perception_every * max(1, nav.record_every)
+        every = max(1, nav.record_every) * (animation_frames.every if animation_frames else 1)
+        step_s = nav.config.dt * nav.config.perception_every * every
         frames[0].save(
             animation,
             save_all=True,
@@ -154,6 +178,7 @@ def run_demo(
 ) -> DemoOutputs:
     """Runs `scenario_name` in the world of `seed` and writes the outputs into `out`."""
     world, scen = build(scenario_name, seed)
+    animation = Animation()
     nav = Navigator(
         world,
         scen,
@@ -162,9 +187,17 @@ def run_demo(
         config=config,
         seed=seed,
         record_every=record_every,
+        on_snapshot=animation,
     )
     result = nav.run(on_step)
-    return write_outputs(nav, result, Path(out))
+    return write_outputs(nav, result, Path(out), animation)
 
 
-__all__ = ["DemoOutputs", "animation_frame", "run_demo", "world_image", "write_outputs"]
+__all__ = [
+    "Animation",
+    "DemoOutputs",
+    "animation_frame",
+    "run_demo",
+    "world_image",
+    "write_outputs",
+]

@@ -136,8 +136,9 @@ class RunResult:
 class Navigator:
     """One run of the loop in `world` for `scenario`, with `segmenter` and `reasoner`.
 
-    `step()` advances one control step; `run()` steps until the run ends. `snapshots` keeps a
-    `Snapshot` of every `record_every`-th perception tick (0: none)."""
+    `step()` advances one control step; `run()` steps until the run ends. Every
+    `record_every`-th perception tick (0: none) is handed to `on_snapshot` as a `Snapshot`
+    (the frame is large: keep what you need of it, not the snapshot)."""
 
     def __init__(
         self,
@@ -153,6 +154,7 @@ class Navigator:
         propagator: Propagator | None = None,
         seed: int = 0,
         record_every: int = 0,
+        on_snapshot: Callable[[Navigator, Snapshot], None] | None = None,
     ):
         self.world, self.scenario = world, scenario
         self.segmenter, self.reasoner = segmenter, reasoner
@@ -220,7 +222,9 @@ class Navigator:
             k: []
             for k in ("render", "segment", "reason", "track", "map", "global", "local", "control")
         }
-        self.snapshots: list[Snapshot] = []
+        self.on_snapshot = on_snapshot
+        # Every local trajectory driven on (small arrays: a few kB each), for pictures.
+        self.local_history: list[np.ndarray] = []
         self.track: list[tuple[float, float, float, float, float]] = []
         self.best_distance = self.goal_distance()
         self.best_time = 0.0
@@ -384,8 +388,13 @@ class Navigator:
         if ok:
             self.fault_since = None
         self.plan()
-        if recording:
-            self.snapshots.append(
+        if self.trajectory is not None and (
+            not self.local_history or self.local_history[-1] is not self.trajectory
+        ):
+            self.local_history.append(self.trajectory)
+        if recording and self.on_snapshot is not None:
+            self.on_snapshot(
+                self,
                 Snapshot(
                     self.t,
                     self.state.pose,
@@ -397,7 +406,7 @@ class Navigator:
                     asked,
                     None if self.global_path is None else self.global_path.copy(),
                     None if self.trajectory is None else self.trajectory.copy(),
-                )
+                ),
             )
 
     def recover(self) -> None:
