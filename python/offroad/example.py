@@ -34,6 +34,7 @@ from offroad.planner import (
     VoxelizeReport,
     voxelize,
 )
+from offroad.sim.world import Obstacles, obstacles
 
 # Where the camera stands by default: (x, y) in map metres and heading (rad, CCW from +x east).
 DEFAULT_POSE = (56.0, 40.0, math.radians(85.0))
@@ -55,17 +56,8 @@ def trail_x(y: np.ndarray) -> np.ndarray:
     return 60.0 + 4.0 * np.sin(y / 8.0)
 
 
-@dataclass(frozen=True)
-class Scene:
-    """Obstacles: rocks as yawed boxes on the ground, trees as a trunk and a crown."""
-
-    rock_centre: np.ndarray  # (R, 3): x, y, z of the box centre
-    rock_half: np.ndarray  # (R, 3): half extents along its own axes
-    rock_yaw: np.ndarray  # (R,)
-    tree_base: np.ndarray  # (T, 3): trunk foot
-    tree_radius: np.ndarray  # (T,) trunk radius
-    tree_height: np.ndarray  # (T,) trunk height (the crown's centre)
-    crown_radius: np.ndarray  # (T,)
+# Obstacles: rocks as yawed boxes on the ground, trees as a trunk and a crown (the simulator's).
+Scene = Obstacles
 
 
 def make_scene(rng: np.random.Generator, pose: tuple[float, float, float]) -> Scene:
@@ -85,17 +77,7 @@ def make_scene(rng: np.random.Generator, pose: tuple[float, float, float]) -> Sc
         [rng.uniform(0.2, 0.8, len(rocks)), rng.uniform(0.2, 0.6, len(rocks)), np.zeros(len(rocks))]
     )
     half[:, 2] = rng.uniform(0.15, 0.5, len(rocks))
-    rocks[:, 2] += half[:, 2] - 0.1  # sunk 10 cm into the ground
-    trees = scatter(22, 3.5)
-    return Scene(
-        rock_centre=rocks,
-        rock_half=half,
-        rock_yaw=rng.uniform(0.0, math.pi, len(rocks)),
-        tree_base=trees - np.array([0.0, 0.0, 0.2]),
-        tree_radius=rng.uniform(0.15, 0.35, len(trees)),
-        tree_height=rng.uniform(3.0, 6.0, len(trees)),
-        crown_radius=rng.uniform(1.2, 2.2, len(trees)),
-    )
+    return obstacles(rng, rocks, half, scatter(22, 3.5))
 
 
 def camera_rays(

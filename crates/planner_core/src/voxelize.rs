@@ -929,9 +929,19 @@ fn scattered(b: &Block, len: usize) -> bool {
 /// committed one by one, with no branch per point (noisy far-field points, whose cells
 /// alternate, would mispredict it half the time).
 #[inline(always)]
-fn add_runs(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u32, u8)) {
-    let mut run = Run::new(b.cell[0]);
-    let mut k = 0;
+fn add_runs(b: &Block, len: usize, commit: impl FnMut(u32, f32, f32, u32, u8)) {
+    add_rest(Run::new(b.cell[0]), b, 0, len, commit);
+}
+
+/// Adds points `k..len` of `b` GROUP at a time after `run`, then the last few one by one.
+#[inline(always)]
+fn add_rest(
+    mut run: Run,
+    b: &Block,
+    mut k: usize,
+    len: usize,
+    mut commit: impl FnMut(u32, f32, f32, u32, u8),
+) {
     while k + GROUP <= len {
         run.add_group(b, k, &mut commit);
         k += GROUP;
@@ -1002,14 +1012,7 @@ fn add_runs_avx2(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u3
         k += 2 * GROUP;
     }
     fold(&mut run, lanes);
-    while k + GROUP <= len {
-        run.add_group(b, k, &mut commit);
-        k += GROUP;
-    }
-    run.commit(&mut commit);
-    for k in k..len {
-        commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
-    }
+    add_rest(run, b, k, len, commit);
 }
 
 /// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule

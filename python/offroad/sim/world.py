@@ -295,10 +295,19 @@ def _scatter(
             rng.uniform(0.2, 0.6, len(rocks)),
         ]
     )
-    rocks[:, 2] += half[:, 2] - 0.1  # sunk 10 cm
-    trees = place(420, 3.0)
+    return obstacles(rng, rocks, half, place(420, 3.0))
+
+
+def obstacles(
+    rng: np.random.Generator, rocks: np.ndarray, half: np.ndarray, trees: np.ndarray
+) -> Obstacles:
+    """Rocks (boxes of half extents `half`) standing on the ground points `rocks`, sunk 10 cm
+    and given seeded yaws, and trees on the ground points `trees` with seeded trunk radius
+    (0.15-0.35 m) and height (3-6 m) and crown radius (1.2-2.2 m)."""
+    centre = rocks.copy()
+    centre[:, 2] += half[:, 2] - 0.1  # sunk 10 cm into the ground
     return Obstacles(
-        rock_centre=rocks,
+        rock_centre=centre,
         rock_half=half,
         rock_yaw=rng.uniform(0.0, math.pi, len(rocks)),
         tree_base=trees - np.array([0.0, 0.0, 0.2]),
