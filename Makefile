@@ -44,4 +44,5 @@ bench: setup
 	$(VENV)/bin/offroad bench dstar
 	$(VENV)/bin/offroad bench hybrid
 	$(VENV)/bin/offroad bench segment
+	$(VENV)/bin/offroad bench camera
 	$(VENV)/bin/offroad bench movingai
