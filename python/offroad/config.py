@@ -63,6 +63,7 @@ class NavConfig:
     local_max_age: float = 1.0  # seconds a local trajectory is kept while clear (manoeuvres:
     local_keep_remaining: float = 6.0  # till done) and longer than this many metres
     local_time_limit: float = 0.4  # seconds per Hybrid A* search
+    local_retry: float = 1.0  # seconds a stopped vehicle waits after a failed search
     tight_time_limit: float = 1.5  # seconds for the margin-free search of a stopped vehicle
     plan_steer: float = 0.45  # rad: Hybrid A*'s steering limit, under the vehicle's 0.5
     plan_margin: float = 0.25  # metres added around the footprint Hybrid A* plans with
@@ -89,6 +90,7 @@ class NavConfig:
             "obstacle_range",
             "local_window",
             "local_time_limit",
+            "local_retry",
             "local_max_age",
             "local_keep_remaining",
             "fault_stop_after",

@@ -203,6 +203,13 @@ class Navigator:
         self.tight_planner = HybridAStar(
             exact, time_limit=cfg.tight_time_limit, obstacle_weight=cfg.obstacle_weight
         )
+        # For plans that would back into ground never seen: never-observed cells are obstacles.
+        self.seen_planner = HybridAStar(
+            planned,
+            time_limit=cfg.local_time_limit,
+            obstacle_weight=cfg.obstacle_weight,
+            unknown_is_obstacle=True,
+        )
         self.follower = PathFollower(self.bicycle)
         self.state = VehicleState(*scenario.start, speed=0.0, steer=0.0)
         self.goal_cell = tuple(
@@ -235,6 +242,7 @@ class Navigator:
         self.frames_mapped = 0
         self._tight_at = -math.inf
         self._trajectory_t = -math.inf
+        self._local_failed_at = -math.inf
         self.reasoner_calls = 0
         self._footprint = footprint_points(self.vehicle)
         self._fine_footprint = footprint_points(self.vehicle, spacing=0.1)
@@ -465,6 +473,10 @@ class Navigator:
         if self._keep_trajectory():
             self._timed("local", t0)
             return
+        if self.trajectory is None and self.t - self._local_failed_at < self.config.local_retry:
+            # The last search failed a moment ago on much the same map: wait, stopped.
+            self._timed("local", t0)
+            return
         try:
             try:
                 local = self.local_planner.plan_along(
@@ -482,6 +494,7 @@ class Navigator:
         except NoPathError as e:
             # Keep to the last trajectory while it stays clear; when stopped, try the tight
             # planner; otherwise stop.
+            self._local_failed_at = self.t
             self._fault("no local plan", str(e))
             if not self._still_clear(self.trajectory):
                 self.trajectory = None
@@ -497,6 +510,18 @@ class Navigator:
                         self._trajectory_t = self.t
                     except NoPathError as e2:
                         self._fault("no local plan", f"tight: {e2}")
+        if self.trajectory is not None and self._reverses_blind(self.trajectory):
+            # The camera looks ahead: ground behind the vehicle may never have been seen. A
+            # plan that backs into it is replaced by one on seen ground only, or none.
+            self.trajectory = None
+            try:
+                self.trajectory = self.seen_planner.plan_along(
+                    self.grid, self.state.pose, self.global_path, self.config.local_window
+                ).trajectory
+                self._trajectory_t = self.t
+            except NoPathError as e3:
+                self._local_failed_at = self.t
+                self._fault("no local plan", f"seen ground only: {e3}")
         self._timed("local", t0)
         if self.trajectory is None:
             return
@@ -544,10 +569,10 @@ class Navigator:
             self.grid.set_cells(cells, FREE)
 
     def _unstuck_grid(self) -> OccupancyGrid:
-        """A copy of the map with every cell within 0.1 m of the vehicle's footprint free, for
-        the tight planner to find a way out from where the vehicle stands (the mapped hazards
-        are coarser than the obstacles they stand for: a vehicle beside a tree may overlap its
-        cells)."""
+        """A copy of the map with the cells within 0.1 m of the vehicle's footprint free, but
+        for the geometric check's hazards, for the tight planner to find a way out from where
+        the vehicle stands (labels, and the margin hazards are grown by, can overlap a vehicle
+        that stands clear of everything)."""
         cells = self.grid.to_array()
         s = self.state
         c, sn = math.cos(s.heading), math.sin(s.heading)
@@ -559,10 +584,38 @@ class Navigator:
         xy = np.column_stack([s.x + c * p[:, 0] - sn * p[:, 1], s.y + sn * p[:, 0] + c * p[:, 1]])
         under = self.grid.world_to_cells(xy)
         under = under[self.grid.contains(under)]
+        if self.mapper.geometry is not None:
+            # The geometric check's own hazards stay: a plan out must not run through a trunk.
+            hazard = self.mapper.geometry.hazards(self.grid, grow=False)
+            under = under[~hazard[under[:, 1], under[:, 0]]]
         cells[under[:, 1], under[:, 0]] = np.where(
             cells[under[:, 1], under[:, 0]] == OCCUPIED, FREE, cells[under[:, 1], under[:, 0]]
         )
         return OccupancyGrid.from_array(cells, self.grid.cell_size, self.grid.origin)
+
+    def _reverses_blind(self, trajectory: np.ndarray) -> bool:
+        """Whether the vehicle's back, on any backward row of `trajectory`, is over a cell
+        never observed."""
+        back = trajectory[trajectory[:, 3] < 0]
+        if not len(back):
+            return False
+        v = self.vehicle
+        c, sn = np.cos(back[:, 2]), np.sin(back[:, 2])
+        pts = []
+        for side in (-v.width / 2, 0.0, v.width / 2):
+            pts.append(
+                np.column_stack(
+                    [
+                        back[:, 0] - v.rear_overhang * c - side * sn,
+                        back[:, 1] - v.rear_overhang * sn + side * c,
+                    ]
+                )
+            )
+        cells = self.grid.world_to_cells(np.vstack(pts))
+        inside = self.grid.contains(cells)
+        if not inside.all():
+            return True
+        return bool((self.grid.to_array()[cells[:, 1], cells[:, 0]] == UNKNOWN).any())
 
     def _keep_trajectory(self) -> bool:
         """Whether to go on with the current local trajectory instead of planning anew: it is
