@@ -52,8 +52,9 @@ class NavConfig:
     cruise_speed: float = 4.0  # m/s
     goal_tolerance: float = 2.0  # metres from the goal that count as reached
     max_time: float = 180.0  # simulated seconds before a run is given up
-    stall_time: float = 25.0  # seconds without `stall_progress` metres of progress: failure
+    stall_time: float = 25.0  # seconds without moving `stall_progress` metres: failure
     stall_progress: float = 1.0  # metres
+    detour_time: float = 90.0  # seconds without getting `stall_progress` nearer the goal
     map_update: str = "log_odds"  # the grid's fusion rule: evidence accumulates over frames
     map_p_miss: float = 0.3  # log_odds: a free verdict weighs as much as an obstacle's (0.7)
     map_range: float = 15.0  # metres: farther points are not mapped (far labels are unreliable)
@@ -86,6 +87,7 @@ class NavConfig:
             "max_time",
             "stall_time",
             "stall_progress",
+            "detour_time",
             "map_range",
             "obstacle_range",
             "local_window",

@@ -14,7 +14,8 @@ frame with no points, leaves the last good map and mask in place; the vehicle sl
 goes on when perception recovers. No global path, or no local trajectory that is still clear,
 stops the vehicle until one appears. A run
 ends when the goal is reached, the vehicle touches a hazard (rock, trunk, water, ditch), it
-makes no progress for `stall_time`, or `max_time` passes. Each stage's time is recorded.
+does not move for `stall_time` or get nearer the goal for `detour_time`, or `max_time`
+passes. Each stage's time is recorded.
 """
 
 from __future__ import annotations
@@ -235,6 +236,7 @@ class Navigator:
         self.track: list[tuple[float, float, float, float, float]] = []
         self.best_distance = self.goal_distance()
         self.best_time = 0.0
+        self._anchor, self._anchor_t = (self.state.x, self.state.y), 0.0
         self.outcome: tuple[bool, str] | None = None
         self.perception_ticks = 0
         self.blocked_since: float | None = None
@@ -691,10 +693,17 @@ class Navigator:
         elif self.t >= cfg.max_time:
             self.outcome = (False, f"time limit ({cfg.max_time:g} s)")
         else:
+            # Stalled: not moved `stall_progress` metres in `stall_time`, or (a detour may lead
+            # away from the goal for a while) not got nearer the goal in `detour_time`.
             if d < self.best_distance - cfg.stall_progress:
                 self.best_distance, self.best_time = d, self.t
-            elif self.t - self.best_time >= cfg.stall_time:
-                self.outcome = (False, f"no progress for {cfg.stall_time:g} s")
+            here = (self.state.x, self.state.y)
+            if math.dist(here, self._anchor) >= cfg.stall_progress:
+                self._anchor, self._anchor_t = here, self.t
+            if self.t - self._anchor_t >= cfg.stall_time:
+                self.outcome = (False, f"did not move for {cfg.stall_time:g} s")
+            elif self.t - self.best_time >= cfg.detour_time:
+                self.outcome = (False, f"no nearer the goal for {cfg.detour_time:g} s")
 
     def run(self, on_step: Callable[[Navigator], None] | None = None) -> RunResult:
         """Steps until the run ends; `on_step` is called after every control step."""
