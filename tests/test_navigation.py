@@ -200,3 +200,27 @@ def test_oracle_on_simulated_scenes() -> None:
     print("oracle IoU within 15 m:", np.round(ious, 3))
     assert min(ious) > 0.8 and float(np.mean(ious)) > 0.88, ious
     assert any(noisy)
+
+
+def test_a_global_plan_that_becomes_impossible_stops_the_vehicle() -> None:
+    nav = navigator("short", max_time=12.0)
+    while nav.t < 2.0:
+        nav.step()
+    assert nav.global_path is not None
+    # Wall the goal in: a ring of occupied cells 3-4 m round it.
+    gx, gy = nav.goal_cell
+    r0, r1 = int(3.0 / nav.grid.cell_size), int(4.0 / nav.grid.cell_size)
+    ring = np.array(
+        [
+            (gx + dx, gy + dy)
+            for dx in range(-r1, r1 + 1)
+            for dy in range(-r1, r1 + 1)
+            if r0 * r0 <= dx * dx + dy * dy <= r1 * r1
+        ]
+    )
+    nav.grid.set_cells(ring, 1)
+    while nav.step():
+        pass
+    assert any(f.kind == "no global path" for f in nav.faults)
+    assert nav.outcome is not None and not nav.outcome[0]
+    assert abs(nav.state.speed) < 0.05  # it stopped, and the run ended without a crash
