@@ -80,11 +80,15 @@ class GeometryCheck:
         with np.errstate(invalid="ignore"):
             step = seen & ((up - lo > self.max_step) | (lo - down > self.max_step))
         hazard = spread | step
-        if grow and self.grow > 0:
-            # A step is seen from one side: its unseen side (a ditch's near half) lies next to it.
-            k = 2 * self.grow + 1
-            hazard = cv2.dilate(hazard.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
-        return hazard
+        return self.grown(hazard) if grow else hazard
+
+    def grown(self, hazard: np.ndarray) -> np.ndarray:
+        """`hazard` grown by `grow` cells each way: a step is seen from one side, and its unseen
+        side (a ditch's near half) lies next to it."""
+        if self.grow == 0:
+            return hazard
+        k = 2 * self.grow + 1
+        return cv2.dilate(hazard.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
 
 
 @dataclass
@@ -123,6 +127,10 @@ class Mapper:
         self.geometry = geometry
         self.map_range = float(map_range)
         self.planning = inflated(grid, inflate)
+        # The geometric check's hazards as of the last frame (height evidence changes only
+        # with frames), grown and not, (H, W) bool; and how many cells the grown ones cover.
+        self.hazard = np.zeros(grid.shape, bool)
+        self.hazard_core = np.zeros(grid.shape, bool)
         self.hazard_cells = 0
 
     def planning_array(self, keep: Iterable[Iterable[int]] = ()) -> np.ndarray:
@@ -163,9 +171,10 @@ class Mapper:
         report = voxelize(self.grid, flat, labels)
         added = 0
         if self.geometry is not None:
-            hazard = self.geometry.hazards(self.grid)
+            self.hazard_core = self.geometry.hazards(self.grid, grow=False)
+            hazard = self.geometry.grown(self.hazard_core)
             cells = self.grid.to_array()
             iy, ix = np.nonzero(hazard & (cells != OCCUPIED))
             added = len(self.grid.set_cells(np.column_stack([ix, iy]), OCCUPIED))
-            self.hazard_cells = int(hazard.sum())
+            self.hazard, self.hazard_cells = hazard, int(hazard.sum())
         return MapUpdate(report, added)

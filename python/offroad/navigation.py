@@ -440,8 +440,7 @@ class Navigator:
         r = int(cfg.recovery_radius / self.grid.cell_size)
         y0, y1, x0, x1 = max(0, cy - r), min(h, cy + r + 1), max(0, cx - r), min(w, cx + r + 1)
         window = cells[y0:y1, x0:x1] == OCCUPIED
-        if self.mapper.geometry is not None:
-            window &= ~self.mapper.geometry.hazards(self.grid)[y0:y1, x0:x1]
+        window &= ~self.mapper.hazard[y0:y1, x0:x1]
         iy, ix = np.nonzero(window)
         cleared = self.grid.set_cells(np.column_stack([ix + x0, iy + y0]), UNKNOWN)
         self.recoveries += 1
@@ -564,9 +563,8 @@ class Navigator:
         cells = cells[self.grid.contains(cells)]
         values = self.grid.to_array()[cells[:, 1], cells[:, 0]]
         cells = cells[values == OCCUPIED]
-        if len(cells) and self.mapper.geometry is not None:
-            hazard = self.mapper.geometry.hazards(self.grid, grow=False)
-            cells = cells[~hazard[cells[:, 1], cells[:, 0]]]
+        if len(cells):
+            cells = cells[~self.mapper.hazard_core[cells[:, 1], cells[:, 0]]]
         if len(cells):
             self.grid.set_cells(cells, FREE)
 
@@ -586,10 +584,8 @@ class Navigator:
         xy = np.column_stack([s.x + c * p[:, 0] - sn * p[:, 1], s.y + sn * p[:, 0] + c * p[:, 1]])
         under = self.grid.world_to_cells(xy)
         under = under[self.grid.contains(under)]
-        if self.mapper.geometry is not None:
-            # The geometric check's own hazards stay: a plan out must not run through a trunk.
-            hazard = self.mapper.geometry.hazards(self.grid, grow=False)
-            under = under[~hazard[under[:, 1], under[:, 0]]]
+        # The geometric check's own hazards stay: a plan out must not run through a trunk.
+        under = under[~self.mapper.hazard_core[under[:, 1], under[:, 0]]]
         cells[under[:, 1], under[:, 0]] = np.where(
             cells[under[:, 1], under[:, 0]] == OCCUPIED, FREE, cells[under[:, 1], under[:, 0]]
         )
