@@ -35,6 +35,14 @@ class CloudChoice(str, Enum):
     both = "both"
 
 
+def _timing_table(bench: object, repeats: int) -> None:
+    """Runs a timing bench module (`run`, `table`, `verdicts`) and prints its table and verdicts."""
+    rows = bench.run(repeats)  # type: ignore[attr-defined]
+    console.print(bench.table(rows))  # type: ignore[attr-defined]
+    for line in bench.verdicts(rows):  # type: ignore[attr-defined]
+        console.print(line, highlight=False)
+
+
 @app.command()
 def demo(
     out: Annotated[
@@ -294,12 +302,9 @@ def bench_segment(
 ) -> None:
     """Time classical segmentation with the 64-prompt grid, post-processing and drawing on
     640 x 360 and 1280 x 720 frames (ORFD's, resized, where ../shared/data is present)."""
-    from offroad.bench import segment as bench
+    from offroad.bench import segment
 
-    rows = bench.run(repeats)
-    console.print(bench.table(rows))
-    for line in bench.verdicts(rows):
-        console.print(line, highlight=False)
+    _timing_table(segment, repeats)
 
 
 @bench_app.command("reach")
@@ -350,12 +355,9 @@ def bench_camera(
     """Time the simulated roof camera (colour, points, labels and range per frame) on
     640 x 360 and 1280 x 720 frames of the seed-0 world, against the 50 ms target for
     640 x 360 on one core (run it pinned: taskset -c 1)."""
-    from offroad.bench import camera as bench
+    from offroad.bench import camera
 
-    rows = bench.run(repeats)
-    console.print(bench.table(rows))
-    for line in bench.verdicts(rows):
-        console.print(line, highlight=False)
+    _timing_table(camera, repeats)
 
 
 @bench_app.command("voxelize")

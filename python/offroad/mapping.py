@@ -133,13 +133,10 @@ class Mapper:
         self.hazard_core = np.zeros(grid.shape, bool)
         self.hazard_cells = 0
 
-    def planning_array(self, keep: Iterable[Iterable[int]] = ()) -> np.ndarray:
-        return inflated(self.grid, self.inflate, keep).to_array()
-
     def refresh_planning(self, keep: Iterable[Iterable[int]] = ()) -> np.ndarray:
         """Brings the planning grid up to date with the map (and `keep`); returns the cells
         whose value changed, (M, 2) int64 (ix, iy)."""
-        want = self.planning_array(keep)
+        want = inflated(self.grid, self.inflate, keep).to_array()
         have = self.planning.to_array()
         changed = []
         for value in np.unique(want[want != have]):

@@ -45,7 +45,13 @@ from offroad.planner import (
     VehicleParams,
 )
 from offroad.sim.camera import CameraParams, Frame, render
-from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_points, step
+from offroad.sim.vehicle import (
+    BicycleParams,
+    VehicleState,
+    footprint_at,
+    footprint_points,
+    step,
+)
 from offroad.sim.world import Scenario, World
 from offroad.vlm.ask import ask
 from offroad.vlm.reasoners import Reasoner
@@ -240,7 +246,6 @@ class Navigator:
         self.outcome: tuple[bool, str] | None = None
         self.perception_ticks = 0
         self.blocked_since: float | None = None
-        self.recoveries = 0
         self.frames_mapped = 0
         self._tight_at = -math.inf
         self._trajectory_t = -math.inf
@@ -306,12 +311,8 @@ class Navigator:
         return cfg.cruise_speed * cfg.fault_slowdown
 
     def _hazard_hit(self) -> bool:
-        s = self.state
-        c, sn = math.cos(s.heading), math.sin(s.heading)
-        p = self._footprint
-        x = s.x + c * p[:, 0] - sn * p[:, 1]
-        y = s.y + sn * p[:, 0] + c * p[:, 1]
-        return bool(self.world.hazard_at(x, y).any())
+        xy = footprint_at(self.state.pose, self._footprint)
+        return bool(self.world.hazard_at(xy[:, 0], xy[:, 1]).any())
 
     # -- the perception tick ----------------------------------------------------------------
 
@@ -443,7 +444,6 @@ class Navigator:
         window &= ~self.mapper.hazard[y0:y1, x0:x1]
         iy, ix = np.nonzero(window)
         cleared = self.grid.set_cells(np.column_stack([ix + x0, iy + y0]), UNKNOWN)
-        self.recoveries += 1
         self._fault(
             "recovery", f"forgot {len(cleared)} label obstacles within {cfg.recovery_radius:g} m"
         )
@@ -555,10 +555,7 @@ class Navigator:
         """The cells under the vehicle's footprint are passable (it stands on them): labels
         that called them obstacles are overruled, and so is the margin the geometric check grows
         its hazards by; the hazards themselves are not."""
-        s = self.state
-        c, sn = math.cos(s.heading), math.sin(s.heading)
-        p = self._fine_footprint
-        xy = np.column_stack([s.x + c * p[:, 0] - sn * p[:, 1], s.y + sn * p[:, 0] + c * p[:, 1]])
+        xy = footprint_at(self.state.pose, self._fine_footprint)
         cells = np.unique(self.grid.world_to_cells(xy), axis=0)
         cells = cells[self.grid.contains(cells)]
         values = self.grid.to_array()[cells[:, 1], cells[:, 0]]
@@ -574,14 +571,11 @@ class Navigator:
         the vehicle stands (labels, and the margin hazards are grown by, can overlap a vehicle
         that stands clear of everything)."""
         cells = self.grid.to_array()
-        s = self.state
-        c, sn = math.cos(s.heading), math.sin(s.heading)
         v = self.vehicle
         grown = VehicleParams(
             v.wheelbase, v.max_steer, v.length + 0.2, v.width + 0.2, v.rear_overhang + 0.1
         )
-        p = footprint_points(grown, spacing=0.1)
-        xy = np.column_stack([s.x + c * p[:, 0] - sn * p[:, 1], s.y + sn * p[:, 0] + c * p[:, 1]])
+        xy = footprint_at(self.state.pose, footprint_points(grown, spacing=0.1))
         under = self.grid.world_to_cells(xy)
         under = under[self.grid.contains(under)]
         # The geometric check's own hazards stay: a plan out must not run through a trunk.

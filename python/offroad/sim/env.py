@@ -22,7 +22,7 @@ from gymnasium import spaces
 
 from offroad.planner import VehicleParams
 from offroad.sim.camera import CameraParams, Frame, render
-from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_points, step
+from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points, step
 from offroad.sim.world import SCENARIOS, build
 
 
@@ -116,11 +116,8 @@ class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         hit = False
         for _ in range(self.control_steps):
             self.state = step(self.state, float(a[0]), float(a[1]), self.bicycle)
-            c, sn = math.cos(self.state.heading), math.sin(self.state.heading)
-            p = self._footprint
-            x = self.state.x + c * p[:, 0] - sn * p[:, 1]
-            y = self.state.y + sn * p[:, 0] + c * p[:, 1]
-            if self.world.hazard_at(x, y).any() or not self.world.inside(
+            xy = footprint_at(self.state.pose, self._footprint)
+            if self.world.hazard_at(xy[:, 0], xy[:, 1]).any() or not self.world.inside(
                 self.state.x, self.state.y, 1.0
             ):
                 hit = True

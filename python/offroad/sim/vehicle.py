@@ -187,3 +187,13 @@ def footprint_points(vehicle: VehicleParams, spacing: float = 0.2) -> np.ndarray
         -vehicle.width / 2, vehicle.width / 2, max(2, math.ceil(vehicle.width / spacing) + 1)
     )
     return np.array([(x, y) for x in xs for y in ys])
+
+
+def footprint_at(pose: tuple[float, float, float], offsets: np.ndarray) -> np.ndarray:
+    """`offsets` ((P, 2), rear-axle frame, e.g. `footprint_points`) placed at rear-axle `pose`
+    (x, y, heading): (P, 2) map-frame points."""
+    x, y, h = pose
+    c, sn = math.cos(h), math.sin(h)
+    return np.column_stack(
+        [x + c * offsets[:, 0] - sn * offsets[:, 1], y + sn * offsets[:, 0] + c * offsets[:, 1]]
+    )
