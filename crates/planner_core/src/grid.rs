@@ -64,6 +64,29 @@ impl UpdateRule {
             miss: (p_miss / (1.0 - p_miss)).ln() as f32,
         })
     }
+
+    /// A cell's new value after a frame that saw it, and saw an obstacle in it or not;
+    /// `log_odds` is the cell's, updated under [`UpdateRule::LogOdds`].
+    pub(crate) fn fuse(self, log_odds: &mut f32, saw_obstacle: bool) -> u8 {
+        match self {
+            UpdateRule::Latest => {
+                if saw_obstacle {
+                    OCCUPIED
+                } else {
+                    FREE
+                }
+            }
+            UpdateRule::LogOdds { hit, miss } => {
+                let l = log_odds;
+                *l = (*l + if saw_obstacle { hit } else { miss }).clamp(LOG_ODDS_MIN, LOG_ODDS_MAX);
+                if *l > 0.0 {
+                    OCCUPIED
+                } else {
+                    FREE
+                }
+            }
+        }
+    }
 }
 
 /// What the points told a cell about height, accumulated over every frame, and the cell's
@@ -87,8 +110,10 @@ impl CellEvidence {
     };
 }
 
-/// Cells per word of [`OccupancyGrid::frame_bits`].
-pub(crate) const FRAME_WORD: usize = 32;
+/// [`OccupancyGrid::frame_flags`]: the cell was seen in this frame.
+pub(crate) const SEEN: u8 = 1;
+/// [`OccupancyGrid::frame_flags`]: the cell saw an obstacle in this frame.
+pub(crate) const SAW_OBSTACLE: u8 = 2;
 
 /// A width x height grid of cells `cell_size` metres wide whose cell (0, 0) has its lower-left
 /// corner at `origin`.
@@ -103,11 +128,11 @@ pub struct OccupancyGrid {
     /// One entry per cell, plus a sentinel at index `width * height` that absorbs the writes of
     /// dropped points, so that voxelisation needs no branch per point.
     pub(crate) evidence: Vec<CellEvidence>,
-    /// Voxelisation scratch, zero between calls: one word per [`FRAME_WORD`] cells (the
-    /// sentinel included), bit `j` "cell `j` seen in this frame", bit `32 + j` "cell `j` saw an
-    /// obstacle in this frame". Two bits a cell keep the frame's flags close to the L1 cache, and
-    /// the end of a frame skips 32 unseen cells at a time.
-    pub(crate) frame_bits: Vec<u64>,
+    /// Voxelisation scratch, zero between calls: one byte per cell (the sentinel included,
+    /// padded to a multiple of 64), [`SEEN`] and [`SAW_OBSTACLE`] in this frame. A byte a cell,
+    /// so that updates of neighbouring cells do not wait on each other; the end of a frame skips
+    /// eight unseen cells at a time.
+    pub(crate) frame_flags: Vec<u8>,
     /// Voxelisation scratch reused across calls (not cloned).
     pub(crate) scratch: crate::voxelize::Scratch,
 }
@@ -182,7 +207,7 @@ impl OccupancyGrid {
             rule,
             values: filled(n, UNKNOWN)?,
             evidence: filled(n + 1, CellEvidence::EMPTY)?,
-            frame_bits: filled((n + 1).div_ceil(FRAME_WORD), 0)?,
+            frame_flags: filled((n + 1).next_multiple_of(64), 0)?,
             scratch: Default::default(),
         })
     }
@@ -327,29 +352,6 @@ impl OccupancyGrid {
             FREE => LOG_ODDS_MIN,
             _ => 0.0,
         };
-    }
-
-    /// Fuses one frame's verdict for cell `i` (`saw_obstacle`) and returns its new value.
-    #[inline]
-    pub(crate) fn fuse(&mut self, i: usize, saw_obstacle: bool) -> u8 {
-        match self.rule {
-            UpdateRule::Latest => {
-                if saw_obstacle {
-                    OCCUPIED
-                } else {
-                    FREE
-                }
-            }
-            UpdateRule::LogOdds { hit, miss } => {
-                let l = &mut self.evidence[i].log_odds;
-                *l = (*l + if saw_obstacle { hit } else { miss }).clamp(LOG_ODDS_MIN, LOG_ODDS_MAX);
-                if *l > 0.0 {
-                    OCCUPIED
-                } else {
-                    FREE
-                }
-            }
-        }
     }
 }
 

@@ -573,7 +573,7 @@ impl HybridAStar {
             stats.expansions += 1;
             if stats.expansions as usize > o.max_expansions
                 || (o.time_limit > 0.0
-                    && stats.expansions % 64 == 0
+                    && stats.expansions.is_multiple_of(64)
                     && started.elapsed().as_secs_f64() > o.time_limit)
             {
                 return Err(fail(NoPathReason::BudgetExhausted));

@@ -10,12 +10,15 @@
 //!
 //! How it is fast: points go through in blocks of `BLOCK` (1024). For each block, `locate` finds
 //! every point's cell in f32, vectorised (compiled for AVX-512, AVX2 or plain, picked once per call
-//! by `Isa`; for f32 points on AVX2 or AVX-512, `locate8_avx2` does the same operations by hand,
-//! 8 points at a time, prefetching the points ahead), and re-checks by exact f64 division the few
-//! points within a proven error margin of a cell edge (`edge_margin`); dropped points go to a
-//! sentinel cell instead of a branch. Then `apply` adds the block to the cells: groups of `GROUP`
-//! (4) points in the current run's cell are merged in registers (on AVX2, eight at a time first),
-//! other points go straight to their cells.
+//! by `Isa`; for f32 points, `locate16_avx512` and `locate8_avx2` do the same operations by hand,
+//! 16 or 8 points at a time, prefetching the points ahead), and re-checks by exact f64 division
+//! the few points within a proven error margin of a cell edge (`edge_margin`); dropped points go
+//! to a sentinel cell instead of a branch. Then `apply` adds the block to the cells by runs of
+//! consecutive points in one cell (an organised camera cloud is mostly such runs). On AVX-512,
+//! `add_runs_avx512` splits 16 points at a time into their runs in registers (a segmented scan,
+//! no branch per point) and compresses one entry per run into `Runs`, then adds those to their
+//! cells in one tight loop; on AVX2 or plain, groups of `GROUP` (4) points in the current run's
+//! cell are merged in registers, other points go straight to their cells.
 //!
 //! When the cloud has at least one point per cell, a block whose sampled neighbouring points are
 //! mostly far apart (a scattered cloud, each of whose points would miss the cache) is instead
@@ -24,14 +27,14 @@
 //! in order so that the prefetcher streams them in, when it might overflow and at the end of the
 //! call: its cells stay in cache while its points are added.
 //!
-//! The frame's flags are two bits a cell (seen, saw an obstacle), 32 cells to a word, so that
-//! `finish` skips unseen cells a word at a time and, under the latest-frame rule, updates eight
-//! cell values at a time in a u64.
+//! The frame's flags are a byte a cell (seen, saw an obstacle), so that updates of neighbouring
+//! cells never wait on one another; `finish` skips 64 unseen cells at a time and, under the
+//! latest-frame rule, updates eight cell values at a time in a u64.
 
 use ndarray::{ArrayView1, ArrayView2};
 
 use crate::error::{Error, Result};
-use crate::grid::{OccupancyGrid, UpdateRule, FRAME_WORD, FREE, OCCUPIED};
+use crate::grid::{OccupancyGrid, UpdateRule, FREE, OCCUPIED, SAW_OBSTACLE, SEEN};
 
 /// What one call did.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -214,7 +217,7 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
         (Some(p), Some(l)) => {
             for (pc, lc) in p.chunks(3 * BLOCK).zip(l.chunks(BLOCK)) {
                 fill_and_locate(isa, &geo, &mut block, pc, lc);
-                frame.apply(isa, &block, lc.len());
+                frame.apply(isa, &mut block, lc.len());
             }
         }
         _ => {
@@ -225,13 +228,13 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
                 lbuf.push(label);
                 if lbuf.len() == BLOCK {
                     fill_and_locate(isa, &geo, &mut block, &pbuf, &lbuf);
-                    frame.apply(isa, &block, BLOCK);
+                    frame.apply(isa, &mut block, BLOCK);
                     pbuf.clear();
                     lbuf.clear();
                 }
             }
             fill_and_locate(isa, &geo, &mut block, &pbuf, &lbuf);
-            frame.apply(isa, &block, lbuf.len());
+            frame.apply(isa, &mut block, lbuf.len());
         }
     }
     Ok(frame.finish())
@@ -303,10 +306,10 @@ fn fill_and_locate_avx2<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma,popcnt")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx2,fma,popcnt")]
 fn fill_and_locate_avx512<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
     let head = match T::as_f32(pc) {
-        Some(p) => locate8_avx2(geo, b, p, lc.len().min(BLOCK)),
+        Some(p) => locate16_avx512(geo, b, p, lc.len().min(BLOCK)),
         None => Head::default(),
     };
     geo.locate(b, pc, lc, head);
@@ -428,6 +431,113 @@ fn locate8_avx2(geo: &Geometry, b: &mut Block, pc: &[f32], len: usize) -> Head {
     Head { done, nonfinite }
 }
 
+/// Where point `j`'s coordinate `c` (0 x, 1 y, 2 z) of 16 interleaved points lies: the lane of
+/// the first two vectors' concatenation to pick first, then the lane of (that pick, the third
+/// vector) to pick.
+#[cfg(target_arch = "x86_64")]
+const fn deinterleave(c: usize) -> ([i32; 16], [i32; 16]) {
+    let (mut first, mut second) = ([0i32; 16], [0i32; 16]);
+    let mut j = 0;
+    while j < 16 {
+        let g = 3 * j + c;
+        if g < 32 {
+            first[j] = g as i32;
+            second[j] = j as i32;
+        } else {
+            second[j] = (16 + g - 32) as i32;
+        }
+        j += 1;
+    }
+    (first, second)
+}
+
+/// [`locate8_avx2`] 16 points at a time in AVX-512 registers, with lane masks: the same
+/// operations and results.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx2,fma,popcnt")]
+fn locate16_avx512(geo: &Geometry, b: &mut Block, pc: &[f32], len: usize) -> Head {
+    use std::arch::x86_64::*;
+    const X: ([i32; 16], [i32; 16]) = deinterleave(0);
+    const Y: ([i32; 16], [i32; 16]) = deinterleave(1);
+    const Z: ([i32; 16], [i32; 16]) = deinterleave(2);
+    const FLOOR: i32 = _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC;
+    // SAFETY: [i32; 16] and __m512i are both 64 plain bytes; every bit pattern is valid.
+    let idx = |a: [i32; 16]| unsafe { std::mem::transmute::<[i32; 16], __m512i>(a) };
+    let (x1, x2, y1, y2, z1, z2) = (idx(X.0), idx(X.1), idx(Y.0), idx(Y.1), idx(Z.0), idx(Z.1));
+    let axis = |o: f32, n: u32, m: f32| {
+        (
+            _mm512_set1_ps(o),
+            _mm512_set1_epi32(n as i32 - 1),
+            _mm512_set1_ps(m),
+            _mm512_set1_ps(1.0 - m),
+        )
+    };
+    let (ox, wx, mx, mx1) = axis(geo.ox32, geo.width, geo.margin_x);
+    let (oy, hy, my, my1) = axis(geo.oy32, geo.height, geo.margin_y);
+    let inv = _mm512_set1_ps(geo.inv32);
+    let exponent = _mm512_set1_epi32(0x7f80_0000);
+    let width = _mm512_set1_epi32(geo.width as i32);
+    let sentinel = _mm512_set1_epi32(geo.sentinel as i32);
+    // The f32 operations of `fast_axis` on 16 lanes: (floor as i32, inside, near an edge).
+    let fast = |v: __m512, o: __m512, n: __m512i, m: __m512, m1: __m512| {
+        let q = _mm512_mul_ps(_mm512_sub_ps(v, o), inv);
+        let i = _mm512_cvt_roundps_epi32::<FLOOR>(q);
+        let frac = _mm512_sub_ps(q, _mm512_cvtepi32_ps(i));
+        let edge =
+            _mm512_cmp_ps_mask::<_CMP_LT_OQ>(frac, m) | _mm512_cmp_ps_mask::<_CMP_GT_OQ>(frac, m1);
+        (i, _mm512_cmple_epu32_mask(i, n), edge)
+    };
+    let mut nonfinite = 0usize;
+    let done = len / 16 * 16;
+    for (k, p) in (0..done).step_by(16).zip(pc[..3 * done].chunks_exact(48)) {
+        // SAFETY: `p` holds 48 f32 (chunks_exact), read unaligned.
+        let (v0, v1, v2) = unsafe {
+            (
+                _mm512_loadu_ps(p.as_ptr()),
+                _mm512_loadu_ps(p.as_ptr().add(16)),
+                _mm512_loadu_ps(p.as_ptr().add(32)),
+            )
+        };
+        let ahead = p.as_ptr().wrapping_add(PREFETCH_AHEAD).cast::<i8>();
+        _mm_prefetch::<_MM_HINT_T0>(ahead);
+        _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64));
+        _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(128));
+        let x = _mm512_permutex2var_ps(_mm512_permutex2var_ps(v0, x1, v1), x2, v2);
+        let y = _mm512_permutex2var_ps(_mm512_permutex2var_ps(v0, y1, v1), y2, v2);
+        let z = _mm512_permutex2var_ps(_mm512_permutex2var_ps(v0, z1, v1), z2, v2);
+        let (ix, in_x, near_x) = fast(x, ox, wx, mx, mx1);
+        let (iy, in_y, near_y) = fast(y, oy, hy, my, my1);
+        // A non-finite x or y is outside already (its i32 is i32::MIN); z is checked here.
+        let e = |v: __m512| _mm512_and_si512(_mm512_castps_si512(v), exponent);
+        let ok = in_x & in_y & _mm512_cmpneq_epi32_mask(e(z), exponent);
+        let fin = if ok == 0xffff {
+            0xffff
+        } else {
+            // Some point is dropped: which are not finite, for the report.
+            let top = _mm512_max_epu32(_mm512_max_epu32(e(x), e(y)), e(z));
+            _mm512_cmpneq_epi32_mask(top, exponent)
+        };
+        let cell = _mm512_add_epi32(_mm512_mullo_epi32(iy, width), ix);
+        let cell = _mm512_mask_blend_epi32(ok, sentinel, cell);
+        let mut near = fin & (near_x | near_y);
+        nonfinite += (!fin).count_ones() as usize;
+        let (cells, zs) = (&mut b.cell[k..k + 16], &mut b.z[k..k + 16]);
+        // SAFETY: each slice holds 16 elements of the stored type (bounds-checked above), written
+        // unaligned.
+        unsafe {
+            _mm512_storeu_si512(cells.as_mut_ptr().cast(), cell);
+            _mm512_storeu_ps(zs.as_mut_ptr(), z);
+        }
+        // Near a cell edge (a few points in a thousand): the exact division decides.
+        while near != 0 {
+            let j = near.trailing_zeros() as usize;
+            near &= near - 1;
+            cells[j] = geo.exact_cell(p[3 * j] as f64, p[3 * j + 1] as f64);
+        }
+    }
+    Head { done, nonfinite }
+}
+
 /// One block of points: the coordinates rounded to f32, then their cells.
 struct Block {
     z: [f32; BLOCK],
@@ -437,7 +547,28 @@ struct Block {
     near_edge: [u8; BLOCK],
     nonfinite: usize,
     used: usize,
+    /// Runs found by [`add_runs_avx512`], to be added to their cells.
+    runs: Runs,
 }
+
+/// Runs of points in one cell, found 16 points at a time and added afterwards: at most one a
+/// point, with a vector's worth of room past the block.
+struct Runs {
+    /// The cell, whether the run saw an obstacle (bit [`RUN_OBSTACLE`]) and its count less one
+    /// (from bit [`RUN_COUNT_SHIFT`]).
+    packed: [u32; BLOCK + 16],
+    /// -lowest z and highest z, as [`CellEvidence`](crate::grid::CellEvidence) keeps them.
+    neg_lo: [f32; BLOCK + 16],
+    hi: [f32; BLOCK + 16],
+    len: usize,
+}
+
+/// A packed run's obstacle bit; the cell is below it (cells are at most 2^26, the sentinel
+/// included).
+const RUN_OBSTACLE: u32 = 1 << 27;
+/// A packed run's count less one (at most 15) is from this bit on.
+const RUN_COUNT_SHIFT: u32 = 28;
+const _: () = assert!(crate::grid::MAX_CELLS < RUN_OBSTACLE as usize);
 
 impl Block {
     fn new() -> Box<Self> {
@@ -448,6 +579,12 @@ impl Block {
             near_edge: [0; BLOCK],
             nonfinite: 0,
             used: 0,
+            runs: Runs {
+                packed: [0; BLOCK + 16],
+                neg_lo: [0.0; BLOCK + 16],
+                hi: [0.0; BLOCK + 16],
+                len: 0,
+            },
         })
     }
 }
@@ -680,7 +817,7 @@ impl<'g> Frame<'g> {
 
     /// Adds the first `len` located points of `b` to their cells' evidence and frame flags
     /// (compiled for `isa`).
-    fn apply(&mut self, isa: Isa, b: &Block, len: usize) {
+    fn apply(&mut self, isa: Isa, b: &mut Block, len: usize) {
         self.report.dropped_nonfinite += b.nonfinite;
         self.report.points_used += b.used;
         self.report.dropped_outside += len - b.nonfinite - b.used;
@@ -689,19 +826,34 @@ impl<'g> Frame<'g> {
             return;
         }
         let evidence = &mut self.grid.evidence[..];
-        let bits = &mut self.grid.frame_bits[..];
+        let flags = &mut self.grid.frame_flags[..];
         let commit = |i: u32, z_min: f32, z_max: f32, count: u32, obstacle: u8| {
             let i = i as usize;
             let e = &mut evidence[i];
             e.count = e.count.saturating_add(count);
             (e.neg_z_min, e.z_max) = (max(e.neg_z_min, -z_min), max(e.z_max, z_max));
-            bits[i / FRAME_WORD] |= (1 | (obstacle as u64) << 32) << (i % FRAME_WORD);
+            flags[i] |= SEEN | (obstacle * SAW_OBSTACLE);
         };
         match isa {
             Isa::Generic => add_runs(b, len, commit),
-            // SAFETY: `Isa::detect` found AVX2 on this CPU (AVX-512 CPUs have it too).
+            // SAFETY: `Isa::detect` found AVX2 on this CPU.
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 | Isa::Avx512 => unsafe { add_runs_avx2(b, len, commit) },
+            Isa::Avx2 => unsafe { add_runs_avx2(b, len, commit) },
+            // SAFETY: `Isa::detect` found AVX-512 on this CPU.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => {
+                unsafe { add_runs_avx512(b, len, commit) };
+                let r = &b.runs;
+                let n = r.len;
+                let runs = r.packed[..n].iter().zip(&r.neg_lo[..n]).zip(&r.hi[..n]);
+                for ((&p, &neg_lo), &hi) in runs {
+                    let i = (p & (RUN_OBSTACLE - 1)) as usize;
+                    let e = &mut evidence[i];
+                    e.count = e.count.saturating_add((p >> RUN_COUNT_SHIFT) + 1);
+                    (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
+                    flags[i] |= SEEN | ((p >> 26) as u8 & SAW_OBSTACLE);
+                }
+            }
         }
     }
 
@@ -743,7 +895,7 @@ impl<'g> Frame<'g> {
         let m = sc.fill[bk] as usize;
         sc.fill[bk] = 0;
         let evidence = &mut self.grid.evidence[..];
-        let bits = &mut self.grid.frame_bits[..];
+        let flags = &mut self.grid.frame_flags[..];
         if m > 1 << (BUCKET_SHIFT - 2) {
             // Read the bucket's cells in order first: the hardware prefetcher streams them in,
             // rather than waiting for each at random.
@@ -757,11 +909,11 @@ impl<'g> Frame<'g> {
         }
         for &e in &sc.q[bk * sc.cap..bk * sc.cap + m] {
             let i = (e as u32 & CELL_MASK) as usize;
-            let (z, obstacle) = (f32::from_bits((e >> 32) as u32), (e as u32 >> 31) as u64);
+            let (z, obstacle) = (f32::from_bits((e >> 32) as u32), (e as u32 >> 31) as u8);
             let ev = &mut evidence[i];
             ev.count = ev.count.saturating_add(1);
             (ev.neg_z_min, ev.z_max) = (max(ev.neg_z_min, -z), max(ev.z_max, z));
-            bits[i / FRAME_WORD] |= (1 | obstacle << 32) << (i % FRAME_WORD);
+            flags[i] |= SEEN | (obstacle * SAW_OBSTACLE);
         }
     }
 
@@ -775,66 +927,63 @@ impl<'g> Frame<'g> {
         } = self;
         let n = grid.values.len();
         let width = grid.width();
-        let latest = matches!(grid.rule(), UpdateRule::Latest);
-        for w in 0..n.div_ceil(FRAME_WORD) {
-            let word = grid.frame_bits[w];
-            if word == 0 {
+        let rule = grid.rule();
+        let latest = matches!(rule, UpdateRule::Latest);
+        let flags = &mut grid.frame_flags[..];
+        // Eight cells a word; sixty-four at a time are skipped when none was seen.
+        for (c, chunk) in flags.chunks_exact_mut(64).enumerate() {
+            if chunk.iter().fold(0, |a, &f| a | f) == 0 {
                 continue;
             }
-            grid.frame_bits[w] = 0;
-            let lo = w * FRAME_WORD;
-            let len = (n - lo).min(FRAME_WORD);
-            // The last word may hold the sentinel's bits: only the grid's cells count.
-            let mask = u32::MAX >> (FRAME_WORD - len);
-            let (seen, obstacle) = (word as u32 & mask, (word >> 32) as u32 & mask);
-            report.cells_observed += seen.count_ones() as usize;
-            let mut changed = 0u32;
-            if latest && len == FRAME_WORD {
-                // Eight cells at a time in a u64: the frame's verdict (`OCCUPIED` or `FREE`, the
-                // obstacle bit) replaces the value of each seen cell.
-                let values = &mut grid.values[lo..lo + FRAME_WORD];
-                for (q, chunk) in values.chunks_exact_mut(8).enumerate() {
-                    let chunk: &mut [u8; 8] = chunk.try_into().expect("8 values");
-                    let old = u64::from_le_bytes(*chunk);
-                    let keep = !(BYTES_OF_BITS[(seen >> (8 * q)) as u8 as usize] * 0xff);
-                    let new = (old & keep) | BYTES_OF_BITS[(obstacle >> (8 * q)) as u8 as usize];
-                    *chunk = new.to_le_bytes();
-                    let mut diff = new ^ old;
-                    while diff != 0 {
-                        let j = diff.trailing_zeros() / 8;
-                        diff &= !(0xff << (8 * j));
-                        changed |= 1 << (8 * q as u32 + j);
+            for (q, word) in chunk.chunks_exact_mut(8).enumerate() {
+                let w: &mut [u8; 8] = word.try_into().expect("8 flags");
+                let bytes = u64::from_le_bytes(*w);
+                if bytes == 0 {
+                    continue;
+                }
+                *w = [0; 8];
+                let lo = 64 * c + 8 * q;
+                // The last word may hold the sentinel's flags and padding: only the grid's cells.
+                let len = n.saturating_sub(lo).min(8);
+                let keep = if len == 8 {
+                    u64::MAX
+                } else {
+                    (1u64 << (8 * len)) - 1
+                };
+                let seen = bytes & keep & LOW_BITS;
+                let obstacle = (bytes >> 1) & keep & LOW_BITS;
+                report.cells_observed += seen.count_ones() as usize;
+                let mut changed = 0u64;
+                if latest && len == 8 {
+                    // The frame's verdict (`OCCUPIED` or `FREE`, the obstacle bit) replaces the
+                    // value of each seen cell, eight at a time.
+                    let values: &mut [u8; 8] =
+                        (&mut grid.values[lo..lo + 8]).try_into().expect("8 values");
+                    let old = u64::from_le_bytes(*values);
+                    let new = (old & !(seen * 0xff)) | obstacle;
+                    *values = new.to_le_bytes();
+                    changed = new ^ old;
+                } else {
+                    let mut left = seen;
+                    while left != 0 {
+                        let j = left.trailing_zeros() as usize / 8;
+                        left &= left - 1;
+                        let saw = (obstacle >> (8 * j)) & 1 != 0;
+                        let new = rule.fuse(&mut grid.evidence[lo + j].log_odds, saw);
+                        changed |= ((grid.values[lo + j] != new) as u64) << (8 * j);
+                        grid.values[lo + j] = new;
                     }
                 }
-            } else if latest {
-                let mut left = seen;
-                while left != 0 {
-                    let j = left.trailing_zeros() as usize;
-                    left &= left - 1;
-                    let new = ((obstacle >> j) & 1) as u8;
-                    changed |= ((grid.values[lo + j] != new) as u32) << j;
-                    grid.values[lo + j] = new;
+                while changed != 0 {
+                    let j = changed.trailing_zeros() as usize / 8;
+                    changed &= !(0xff << (8 * j));
+                    let i = lo + j;
+                    report
+                        .changed
+                        .push([(i % width) as i64, (i / width) as i64]);
                 }
-            } else {
-                let mut left = seen;
-                while left != 0 {
-                    let j = left.trailing_zeros() as usize;
-                    left &= left - 1;
-                    let new = grid.fuse(lo + j, (obstacle >> j) & 1 != 0);
-                    changed |= ((grid.values[lo + j] != new) as u32) << j;
-                    grid.values[lo + j] = new;
-                }
-            }
-            while changed != 0 {
-                let i = lo + changed.trailing_zeros() as usize;
-                changed &= changed - 1;
-                report
-                    .changed
-                    .push([(i % width) as i64, (i / width) as i64]);
             }
         }
-        // The sentinel's word, when it holds no grid cell (its evidence is never read).
-        grid.frame_bits[n / FRAME_WORD] = 0;
         report
     }
 }
@@ -842,20 +991,9 @@ impl<'g> Frame<'g> {
 // `finish` writes a seen cell's obstacle bit as its value.
 const _: () = assert!(FREE == 0 && OCCUPIED == 1);
 
-/// Byte `k` of entry `b` is bit `k` of `b`: eight flag bits spread over the eight bytes of a u64.
-const BYTES_OF_BITS: [u64; 256] = {
-    let mut table = [0u64; 256];
-    let mut b = 0;
-    while b < 256 {
-        let mut k = 0;
-        while k < 8 {
-            table[b] |= (((b >> k) & 1) as u64) << (8 * k);
-            k += 1;
-        }
-        b += 1;
-    }
-    table
-};
+/// The lowest bit of each byte of a u64.
+const LOW_BITS: u64 = 0x0101_0101_0101_0101;
+const _: () = assert!(SEEN == 1 && SAW_OBSTACLE == 2);
 
 /// Consecutive points in one cell, merged so far.
 struct Run {
@@ -1013,6 +1151,141 @@ fn add_runs_avx2(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u3
     }
     fold(&mut run, lanes);
     add_rest(run, b, k, len, commit);
+}
+
+/// [`add_runs`] on AVX-512, 16 points at a time, with no branch on how the points fall except
+/// one: sixteen points all in the current run's cell go into its sixteen-lane bounds (reduced
+/// when the run meets another cell), as in [`add_runs_avx2`]. Any other sixteen are split into
+/// their runs of equal cells in registers: each lane finds its run's first lane (the highest
+/// run start at or below it, by `lzcnt`), the runs' lowest and highest z come from a segmented
+/// scan (four shift-and-combine steps), their obstacle bits from the label mask shifted to the
+/// run's start. The last lane of each run (every run ends at the sixteenth lane at the latest)
+/// is compressed into `b.runs`, which is committed at the end of the block.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx2,fma,popcnt")]
+fn add_runs_avx512(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u32, u8)) {
+    use std::arch::x86_64::*;
+    // SAFETY: [i32; 16] and __m512i are both 64 plain bytes; every bit pattern is valid.
+    let ints = |a: [i32; 16]| unsafe { std::mem::transmute::<[i32; 16], __m512i>(a) };
+    let lane = ints(std::array::from_fn(|j| j as i32));
+    // Lane j: the bits of lanes 0..=j.
+    let upto = ints(std::array::from_fn(|j| ((2u32 << j) - 1) as i32));
+    let (all_ones, thirty_one) = (_mm512_set1_epi32(-1), _mm512_set1_epi32(31));
+    let obstacle_bit = _mm512_set1_epi32(RUN_OBSTACLE as i32);
+    let sign = _mm512_set1_epi32(i32::MIN);
+    let (inf, neg_inf) = (
+        _mm512_set1_ps(f32::INFINITY),
+        _mm512_set1_ps(f32::NEG_INFINITY),
+    );
+    // The run carried from one sixteen to the next: its cell, its lanes' bounds, count, labels.
+    let mut cell = b.cell[0];
+    let mut cells = _mm512_set1_epi32(cell as i32);
+    let (mut lo, mut hi, mut count, mut obstacle) = (inf, neg_inf, 0u32, 0u16);
+    let mut runs = 0usize;
+    let mut k = 0;
+    while k + 16 <= len {
+        // SAFETY: k + 16 <= len <= BLOCK elements of each array, read unaligned.
+        let (c, z, labels) = unsafe {
+            (
+                _mm512_loadu_si512(b.cell.as_ptr().add(k).cast()),
+                _mm512_loadu_ps(b.z.as_ptr().add(k)),
+                _mm_loadu_si128(b.obstacle.as_ptr().add(k).cast()),
+            )
+        };
+        let ob = _mm_test_epi8_mask(labels, labels);
+        if _mm512_cmpeq_epi32_mask(c, cells) == 0xffff {
+            lo = _mm512_min_ps(lo, z);
+            hi = _mm512_max_ps(hi, z);
+            count += 16;
+            obstacle |= ob;
+            k += 16;
+            continue;
+        }
+        if count > 0 {
+            commit(
+                cell,
+                _mm512_reduce_min_ps(lo),
+                _mm512_reduce_max_ps(hi),
+                count,
+                (obstacle != 0) as u8,
+            );
+            (lo, hi, count, obstacle) = (inf, neg_inf, 0, 0);
+        }
+        // Lane j starts a run when its cell is not lane j - 1's (lane 0 always does).
+        let starts = _mm512_cmpneq_epi32_mask(c, _mm512_alignr_epi32::<15>(c, all_ones));
+        let first = _mm512_sub_epi32(
+            thirty_one,
+            _mm512_lzcnt_epi32(_mm512_and_si512(_mm512_set1_epi32(starts as i32), upto)),
+        );
+        let before = _mm512_sub_epi32(lane, first);
+        let (mut zl, mut zh) = (z, z);
+        macro_rules! step {
+            ($d:literal) => {
+                let m = _mm512_cmpge_epi32_mask(before, _mm512_set1_epi32($d));
+                let (sl, sh) = (
+                    _mm512_castsi512_ps(_mm512_alignr_epi32::<{ 16 - $d }>(
+                        _mm512_castps_si512(zl),
+                        _mm512_castps_si512(zl),
+                    )),
+                    _mm512_castsi512_ps(_mm512_alignr_epi32::<{ 16 - $d }>(
+                        _mm512_castps_si512(zh),
+                        _mm512_castps_si512(zh),
+                    )),
+                );
+                zl = _mm512_mask_min_ps(zl, m, zl, sl);
+                zh = _mm512_mask_max_ps(zh, m, zh, sh);
+            };
+        }
+        step!(1);
+        step!(2);
+        step!(4);
+        step!(8);
+        // A run's labels: lanes first..=j of the label mask.
+        let labels = _mm512_srlv_epi32(_mm512_and_si512(_mm512_set1_epi32(ob as i32), upto), first);
+        let packed = _mm512_or_si512(c, _mm512_slli_epi32::<{ RUN_COUNT_SHIFT }>(before));
+        let packed = _mm512_mask_or_epi32(
+            packed,
+            _mm512_test_epi32_mask(labels, labels),
+            packed,
+            obstacle_bit,
+        );
+        let neg_lo = _mm512_castsi512_ps(_mm512_xor_si512(_mm512_castps_si512(zl), sign));
+        let ends = (starts >> 1) | 0x8000;
+        let r = &mut b.runs;
+        // SAFETY: runs <= k < BLOCK, and the arrays hold BLOCK + 16 elements: 16 are written
+        // from `runs` on.
+        unsafe {
+            _mm512_storeu_si512(
+                r.packed.as_mut_ptr().add(runs).cast(),
+                _mm512_maskz_compress_epi32(ends, packed),
+            );
+            _mm512_storeu_ps(
+                r.neg_lo.as_mut_ptr().add(runs),
+                _mm512_maskz_compress_ps(ends, neg_lo),
+            );
+            _mm512_storeu_ps(
+                r.hi.as_mut_ptr().add(runs),
+                _mm512_maskz_compress_ps(ends, zh),
+            );
+        }
+        runs += ends.count_ones() as usize;
+        cell = b.cell[k + 15];
+        cells = _mm512_set1_epi32(cell as i32);
+        k += 16;
+    }
+    if count > 0 {
+        commit(
+            cell,
+            _mm512_reduce_min_ps(lo),
+            _mm512_reduce_max_ps(hi),
+            count,
+            (obstacle != 0) as u8,
+        );
+    }
+    b.runs.len = runs;
+    for k in k..len {
+        commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
+    }
 }
 
 /// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule
