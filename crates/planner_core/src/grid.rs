@@ -110,10 +110,13 @@ impl CellEvidence {
     };
 }
 
-/// [`OccupancyGrid::frame_flags`]: the cell was seen in this frame.
+/// Cells per byte of [`OccupancyGrid::frame_flags`]: cell `i`'s flags are [`SEEN`] and
+/// [`SAW_OBSTACLE`] shifted by `i % FRAME_CELLS`, in byte `i / FRAME_CELLS`.
+pub(crate) const FRAME_CELLS: usize = 4;
+/// The cell was seen in this frame.
 pub(crate) const SEEN: u8 = 1;
-/// [`OccupancyGrid::frame_flags`]: the cell saw an obstacle in this frame.
-pub(crate) const SAW_OBSTACLE: u8 = 2;
+/// The cell saw an obstacle in this frame.
+pub(crate) const SAW_OBSTACLE: u8 = 1 << FRAME_CELLS;
 
 /// A width x height grid of cells `cell_size` metres wide whose cell (0, 0) has its lower-left
 /// corner at `origin`.
@@ -128,10 +131,11 @@ pub struct OccupancyGrid {
     /// One entry per cell, plus a sentinel at index `width * height` that absorbs the writes of
     /// dropped points, so that voxelisation needs no branch per point.
     pub(crate) evidence: Vec<CellEvidence>,
-    /// Voxelisation scratch, zero between calls: one byte per cell (the sentinel included,
-    /// padded to a multiple of 64), [`SEEN`] and [`SAW_OBSTACLE`] in this frame. A byte a cell,
-    /// so that updates of neighbouring cells do not wait on each other; the end of a frame skips
-    /// eight unseen cells at a time.
+    /// Voxelisation scratch, zero between calls: the frame's flags, [`FRAME_CELLS`] cells a byte
+    /// (the sentinel included, padded to whole u64 words). Small enough to stay near the L1
+    /// cache when points scatter, and neighbouring cells share a byte only four at a time, so
+    /// that updates of nearby cells seldom wait on one another; the end of a frame skips 32
+    /// unseen cells at a time.
     pub(crate) frame_flags: Vec<u8>,
     /// Voxelisation scratch reused across calls (not cloned).
     pub(crate) scratch: crate::voxelize::Scratch,
@@ -207,7 +211,7 @@ impl OccupancyGrid {
             rule,
             values: filled(n, UNKNOWN)?,
             evidence: filled(n + 1, CellEvidence::EMPTY)?,
-            frame_flags: filled((n + 1).next_multiple_of(64), 0)?,
+            frame_flags: filled((n + 1).div_ceil(FRAME_CELLS).next_multiple_of(8), 0)?,
             scratch: Default::default(),
         })
     }

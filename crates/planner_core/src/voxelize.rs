@@ -34,7 +34,7 @@
 use ndarray::{ArrayView1, ArrayView2};
 
 use crate::error::{Error, Result};
-use crate::grid::{OccupancyGrid, UpdateRule, FREE, OCCUPIED, SAW_OBSTACLE, SEEN};
+use crate::grid::{OccupancyGrid, UpdateRule, FRAME_CELLS, FREE, OCCUPIED, SAW_OBSTACLE, SEEN};
 
 /// What one call did.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -832,7 +832,7 @@ impl<'g> Frame<'g> {
             let e = &mut evidence[i];
             e.count = e.count.saturating_add(count);
             (e.neg_z_min, e.z_max) = (max(e.neg_z_min, -z_min), max(e.z_max, z_max));
-            flags[i] |= SEEN | (obstacle * SAW_OBSTACLE);
+            flags[i / FRAME_CELLS] |= (SEEN | (obstacle * SAW_OBSTACLE)) << (i % FRAME_CELLS);
         };
         match isa {
             Isa::Generic => add_runs(b, len, commit),
@@ -851,7 +851,8 @@ impl<'g> Frame<'g> {
                     let e = &mut evidence[i];
                     e.count = e.count.saturating_add((p >> RUN_COUNT_SHIFT) + 1);
                     (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
-                    flags[i] |= SEEN | ((p >> 26) as u8 & SAW_OBSTACLE);
+                    let f = SEEN | ((p >> 23) as u8 & SAW_OBSTACLE);
+                    flags[i / FRAME_CELLS] |= f << (i % FRAME_CELLS);
                 }
             }
         }
@@ -913,7 +914,7 @@ impl<'g> Frame<'g> {
             let ev = &mut evidence[i];
             ev.count = ev.count.saturating_add(1);
             (ev.neg_z_min, ev.z_max) = (max(ev.neg_z_min, -z), max(ev.z_max, z));
-            flags[i] |= SEEN | (obstacle * SAW_OBSTACLE);
+            flags[i / FRAME_CELLS] |= (SEEN | (obstacle * SAW_OBSTACLE)) << (i % FRAME_CELLS);
         }
     }
 
@@ -929,59 +930,57 @@ impl<'g> Frame<'g> {
         let width = grid.width();
         let rule = grid.rule();
         let latest = matches!(rule, UpdateRule::Latest);
-        let flags = &mut grid.frame_flags[..];
-        // Eight cells a word; sixty-four at a time are skipped when none was seen.
-        for (c, chunk) in flags.chunks_exact_mut(64).enumerate() {
-            if chunk.iter().fold(0, |a, &f| a | f) == 0 {
+        const WORD: usize = 8 * FRAME_CELLS;
+        for w in 0..grid.frame_flags.len() / 8 {
+            let bytes: &mut [u8; 8] = (&mut grid.frame_flags[8 * w..8 * w + 8])
+                .try_into()
+                .expect("8 flags");
+            let word = u64::from_le_bytes(*bytes);
+            if word == 0 {
                 continue;
             }
-            for (q, word) in chunk.chunks_exact_mut(8).enumerate() {
-                let w: &mut [u8; 8] = word.try_into().expect("8 flags");
-                let bytes = u64::from_le_bytes(*w);
-                if bytes == 0 {
-                    continue;
-                }
-                *w = [0; 8];
-                let lo = 64 * c + 8 * q;
-                // The last word may hold the sentinel's flags and padding: only the grid's cells.
-                let len = n.saturating_sub(lo).min(8);
-                let keep = if len == 8 {
-                    u64::MAX
-                } else {
-                    (1u64 << (8 * len)) - 1
-                };
-                let seen = bytes & keep & LOW_BITS;
-                let obstacle = (bytes >> 1) & keep & LOW_BITS;
-                report.cells_observed += seen.count_ones() as usize;
-                let mut changed = 0u64;
-                if latest && len == 8 {
-                    // The frame's verdict (`OCCUPIED` or `FREE`, the obstacle bit) replaces the
-                    // value of each seen cell, eight at a time.
-                    let values: &mut [u8; 8] =
-                        (&mut grid.values[lo..lo + 8]).try_into().expect("8 values");
-                    let old = u64::from_le_bytes(*values);
-                    let new = (old & !(seen * 0xff)) | obstacle;
-                    *values = new.to_le_bytes();
-                    changed = new ^ old;
-                } else {
-                    let mut left = seen;
-                    while left != 0 {
-                        let j = left.trailing_zeros() as usize / 8;
-                        left &= left - 1;
-                        let saw = (obstacle >> (8 * j)) & 1 != 0;
-                        let new = rule.fuse(&mut grid.evidence[lo + j].log_odds, saw);
-                        changed |= ((grid.values[lo + j] != new) as u64) << (8 * j);
-                        grid.values[lo + j] = new;
+            *bytes = [0; 8];
+            let lo = w * WORD;
+            // The last words may hold the sentinel's flags: only the grid's cells count.
+            let len = n.saturating_sub(lo).min(WORD);
+            let mask = ((1u64 << len) - 1) as u32;
+            let (seen, obstacle) = (nibbles(word) & mask, nibbles(word >> FRAME_CELLS) & mask);
+            report.cells_observed += seen.count_ones() as usize;
+            let mut changed = 0u32;
+            if latest && len == WORD {
+                // Eight cells at a time in a u64: the frame's verdict (`OCCUPIED` or `FREE`, the
+                // obstacle bit) replaces the value of each seen cell.
+                let values = &mut grid.values[lo..lo + WORD];
+                for (q, chunk) in values.chunks_exact_mut(8).enumerate() {
+                    let chunk: &mut [u8; 8] = chunk.try_into().expect("8 values");
+                    let old = u64::from_le_bytes(*chunk);
+                    let keep = !(BYTES_OF_BITS[(seen >> (8 * q)) as u8 as usize] * 0xff);
+                    let new = (old & keep) | BYTES_OF_BITS[(obstacle >> (8 * q)) as u8 as usize];
+                    *chunk = new.to_le_bytes();
+                    let mut diff = new ^ old;
+                    while diff != 0 {
+                        let j = diff.trailing_zeros() / 8;
+                        diff &= !(0xff << (8 * j));
+                        changed |= 1 << (8 * q as u32 + j);
                     }
                 }
-                while changed != 0 {
-                    let j = changed.trailing_zeros() as usize / 8;
-                    changed &= !(0xff << (8 * j));
-                    let i = lo + j;
-                    report
-                        .changed
-                        .push([(i % width) as i64, (i / width) as i64]);
+            } else {
+                let mut left = seen;
+                while left != 0 {
+                    let j = left.trailing_zeros() as usize;
+                    left &= left - 1;
+                    let saw = (obstacle >> j) & 1 != 0;
+                    let new = rule.fuse(&mut grid.evidence[lo + j].log_odds, saw);
+                    changed |= ((grid.values[lo + j] != new) as u32) << j;
+                    grid.values[lo + j] = new;
                 }
+            }
+            while changed != 0 {
+                let i = lo + changed.trailing_zeros() as usize;
+                changed &= changed - 1;
+                report
+                    .changed
+                    .push([(i % width) as i64, (i / width) as i64]);
             }
         }
         report
@@ -991,9 +990,31 @@ impl<'g> Frame<'g> {
 // `finish` writes a seen cell's obstacle bit as its value.
 const _: () = assert!(FREE == 0 && OCCUPIED == 1);
 
-/// The lowest bit of each byte of a u64.
-const LOW_BITS: u64 = 0x0101_0101_0101_0101;
-const _: () = assert!(SEEN == 1 && SAW_OBSTACLE == 2);
+/// The low nibbles of a u64's eight bytes, in order: bit `k` of the result is bit `k % 4` of
+/// byte `k / 4` (the frame flags of 32 cells, one flag each).
+#[inline(always)]
+fn nibbles(word: u64) -> u32 {
+    let x = word & 0x0f0f_0f0f_0f0f_0f0f;
+    let x = (x | (x >> 4)) & 0x00ff_00ff_00ff_00ff;
+    let x = (x | (x >> 8)) & 0x0000_ffff_0000_ffff;
+    (x | (x >> 16)) as u32
+}
+const _: () = assert!(SEEN == 1 && SAW_OBSTACLE == 1 << 4 && FRAME_CELLS == 4);
+
+/// Byte `k` of entry `b` is bit `k` of `b`: eight flag bits spread over the eight bytes of a u64.
+const BYTES_OF_BITS: [u64; 256] = {
+    let mut table = [0u64; 256];
+    let mut b = 0;
+    while b < 256 {
+        let mut k = 0;
+        while k < 8 {
+            table[b] |= (((b >> k) & 1) as u64) << (8 * k);
+            k += 1;
+        }
+        b += 1;
+    }
+    table
+};
 
 /// Consecutive points in one cell, merged so far.
 struct Run {
