@@ -821,7 +821,8 @@ impl<'g> Frame<'g> {
         self.report.dropped_nonfinite += b.nonfinite;
         self.report.points_used += b.used;
         self.report.dropped_outside += len - b.nonfinite - b.used;
-        if self.sorting && len > 1 && (self.always || scattered(b, len)) {
+        let spread = len > 1 && scattered(b, len);
+        if self.sorting && (spread || (self.always && len > 1)) {
             self.push_sorted(b, len);
             return;
         }
@@ -839,9 +840,13 @@ impl<'g> Frame<'g> {
             // SAFETY: `Isa::detect` found AVX2 on this CPU.
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => unsafe { add_runs_avx2(b, len, commit) },
-            // SAFETY: `Isa::detect` found AVX-512 on this CPU.
+            // Scattered points make runs of one, which splitting in registers would not pay for.
+            // SAFETY: `Isa::detect` found AVX-512 on this CPU, and AVX2 with it.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 if spread => unsafe { add_runs_avx2(b, len, commit) },
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 => {
+                // SAFETY: as above.
                 unsafe { add_runs_avx512(b, len, commit) };
                 let r = &b.runs;
                 let n = r.len;
