@@ -451,8 +451,13 @@ const fn deinterleave(c: usize) -> ([i32; 16], [i32; 16]) {
     (first, second)
 }
 
-/// [`locate8_avx2`] 16 points at a time in AVX-512 registers, with lane masks: the same
-/// operations and results.
+/// [`locate8_avx2`] 16 points at a time in AVX-512 registers, with lane masks, and the same
+/// results. Two steps are cheaper: the floor comes from the conversion to i32 rounding down
+/// (one instruction instead of a rounding and a truncation; the fraction is q less that
+/// integer, and a point too far out for an i32, whose fraction is then meaningless, is outside
+/// anyway, at worst re-checked), and only z is tested for finiteness unless some point of the 16
+/// is dropped (a non-finite x or y converts to i32::MIN, which is outside), when all three are
+/// tested for the report's count.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx2,fma,popcnt")]
 fn locate16_avx512(geo: &Geometry, b: &mut Block, pc: &[f32], len: usize) -> Head {
