@@ -557,7 +557,8 @@ struct Block {
 }
 
 /// Runs of points in one cell, found 16 points at a time and added afterwards: at most one a
-/// point, with a vector's worth of room past the block.
+/// point, with a vector's worth of room past the block. (Filled on x86_64 with AVX-512 only.)
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Runs {
     /// The cell, whether the run saw an obstacle (bit [`RUN_OBSTACLE`]) and its count less one
     /// (from bit [`RUN_COUNT_SHIFT`]).
@@ -570,8 +571,10 @@ struct Runs {
 
 /// A packed run's obstacle bit; the cell is below it (cells are at most 2^26, the sentinel
 /// included).
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 const RUN_OBSTACLE: u32 = 1 << 27;
 /// A packed run's count less one (at most 15) is from this bit on.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 const RUN_COUNT_SHIFT: u32 = 28;
 const _: () = assert!(crate::grid::MAX_CELLS < RUN_OBSTACLE as usize);
 
