@@ -34,7 +34,9 @@
 use ndarray::{ArrayView1, ArrayView2};
 
 use crate::error::{Error, Result};
-use crate::grid::{OccupancyGrid, UpdateRule, FRAME_CELLS, FREE, OCCUPIED, SAW_OBSTACLE, SEEN};
+use crate::grid::{
+    CellEvidence, OccupancyGrid, UpdateRule, FRAME_CELLS, FREE, OCCUPIED, SAW_OBSTACLE, SEEN,
+};
 
 /// What one call did.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -159,6 +161,15 @@ pub(crate) enum Isa {
 }
 
 impl Isa {
+    /// Whether `apply` splits runs in registers ([`add_runs_avx512`]) on this instruction set.
+    fn splits_runs(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512 => true,
+            _ => false,
+        }
+    }
+
     fn detect() -> Isa {
         #[cfg(target_arch = "x86_64")]
         {
@@ -829,7 +840,8 @@ impl<'g> Frame<'g> {
         self.report.dropped_nonfinite += b.nonfinite;
         self.report.points_used += b.used;
         self.report.dropped_outside += len - b.nonfinite - b.used;
-        let spread = len > 1 && scattered(b, len);
+        // Whether the block is scattered, where that decides something.
+        let spread = len > 1 && (self.sorting || isa.splits_runs()) && scattered(b, len);
         if self.sorting && (spread || (self.always && len > 1)) {
             self.push_sorted(b, len);
             return;
@@ -837,11 +849,7 @@ impl<'g> Frame<'g> {
         let evidence = &mut self.grid.evidence[..];
         let flags = &mut self.grid.frame_flags[..];
         let commit = |i: u32, z_min: f32, z_max: f32, count: u32, obstacle: u8| {
-            let i = i as usize;
-            let e = &mut evidence[i];
-            e.count = e.count.saturating_add(count);
-            (e.neg_z_min, e.z_max) = (max(e.neg_z_min, -z_min), max(e.z_max, z_max));
-            flags[i / FRAME_CELLS] |= (SEEN | (obstacle * SAW_OBSTACLE)) << (i % FRAME_CELLS);
+            add_to_cell(evidence, flags, i as usize, count, -z_min, z_max, obstacle);
         };
         match isa {
             Isa::Generic => add_runs(b, len, commit),
@@ -860,12 +868,12 @@ impl<'g> Frame<'g> {
                 let n = r.len;
                 let runs = r.packed[..n].iter().zip(&r.neg_lo[..n]).zip(&r.hi[..n]);
                 for ((&p, &neg_lo), &hi) in runs {
-                    let i = (p & (RUN_OBSTACLE - 1)) as usize;
-                    let e = &mut evidence[i];
-                    e.count = e.count.saturating_add((p >> RUN_COUNT_SHIFT) + 1);
-                    (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
-                    let f = SEEN | ((p >> 23) as u8 & SAW_OBSTACLE);
-                    flags[i / FRAME_CELLS] |= f << (i % FRAME_CELLS);
+                    let (i, count) = (
+                        (p & (RUN_OBSTACLE - 1)) as usize,
+                        (p >> RUN_COUNT_SHIFT) + 1,
+                    );
+                    let obstacle = (p & RUN_OBSTACLE != 0) as u8;
+                    add_to_cell(evidence, flags, i, count, neg_lo, hi, obstacle);
                 }
             }
         }
@@ -924,10 +932,7 @@ impl<'g> Frame<'g> {
         for &e in &sc.q[bk * sc.cap..bk * sc.cap + m] {
             let i = (e as u32 & CELL_MASK) as usize;
             let (z, obstacle) = (f32::from_bits((e >> 32) as u32), (e as u32 >> 31) as u8);
-            let ev = &mut evidence[i];
-            ev.count = ev.count.saturating_add(1);
-            (ev.neg_z_min, ev.z_max) = (max(ev.neg_z_min, -z), max(ev.z_max, z));
-            flags[i / FRAME_CELLS] |= (SEEN | (obstacle * SAW_OBSTACLE)) << (i % FRAME_CELLS);
+            add_to_cell(evidence, flags, i, 1, -z, z, obstacle);
         }
     }
 
@@ -1320,6 +1325,24 @@ fn add_runs_avx512(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f
     for k in k..len {
         commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
     }
+}
+
+/// Adds `count` points with z in [-`neg_lo`, `hi`] to cell `i`'s height evidence, and marks the
+/// cell seen in this frame, and as having seen an obstacle when `obstacle` is 1.
+#[inline(always)]
+fn add_to_cell(
+    evidence: &mut [CellEvidence],
+    flags: &mut [u8],
+    i: usize,
+    count: u32,
+    neg_lo: f32,
+    hi: f32,
+    obstacle: u8,
+) {
+    let e = &mut evidence[i];
+    e.count = e.count.saturating_add(count);
+    (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
+    flags[i / FRAME_CELLS] |= (SEEN | (obstacle * SAW_OBSTACLE)) << (i % FRAME_CELLS);
 }
 
 /// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule
