@@ -364,8 +364,11 @@ fn fill_and_locate_generic<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc
     geo.locate(b, pc, lc, Head::default());
 }
 
-/// How far ahead `locate8_avx2` prefetches, in f32.
-const PREFETCH_AHEAD: usize = 1536;
+/// How many bytes ahead of the points being located `locate8_avx2` and `locate16_avx512` prefetch
+/// them. Measured on the 1M camera cloud: 6 or 12 KB ahead made f64 points 5-8 % slower (the
+/// lines wait in L1 through a block's adds and are evicted, one thinks), and f32 points are the
+/// same at 3 and 6 KB.
+const PREFETCH_AHEAD: usize = 3072;
 
 /// What a hand-vectorised pass did for the first `done` points of a block (near-edge points
 /// re-checked, non-finite ones counted).
@@ -478,7 +481,7 @@ fn locate8_avx2<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize) -
     for (k, p) in (0..done).step_by(8).zip(pc[..3 * done].chunks_exact(24)) {
         let (v0, v1, v2, finite) = load(p);
         // The points a few iterations ahead, in case the hardware prefetcher has not got them.
-        let ahead = p.as_ptr().wrapping_add(PREFETCH_AHEAD).cast::<i8>();
+        let ahead = p.as_ptr().cast::<i8>().wrapping_add(PREFETCH_AHEAD);
         _mm_prefetch::<_MM_HINT_T0>(ahead);
         _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64));
         if size_of::<T>() == 8 {
@@ -647,7 +650,7 @@ fn locate16_avx512<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize
     let done = len / 16 * 16;
     for (k, p) in (0..done).step_by(16).zip(pc[..3 * done].chunks_exact(48)) {
         let (v0, v1, v2, finite) = load(p);
-        let ahead = p.as_ptr().wrapping_add(PREFETCH_AHEAD).cast::<i8>();
+        let ahead = p.as_ptr().cast::<i8>().wrapping_add(PREFETCH_AHEAD);
         for line in 0..3 * size_of::<T>() / 4 {
             _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64 * line));
         }
