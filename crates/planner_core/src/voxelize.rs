@@ -8,7 +8,7 @@
 //! highest z, count). Points with a non-finite coordinate, or outside the grid, are dropped and
 //! counted. The call validates everything before writing anything: on error the grid is as before.
 //!
-//! How it is fast: points go through in blocks of `BLOCK` (1024). For each block, `locate` finds
+//! How it is fast: points go through in blocks of `BLOCK` (256). For each block, `locate` finds
 //! every point's cell in f32, vectorised (compiled for AVX-512, AVX2 or plain, picked once per call
 //! by `Isa`; `locate16_avx512` and `locate8_avx2` do the same operations by hand, 16 or 8 points
 //! at a time, prefetching the points ahead, on f32 points or on f64 points converted to f32 in
@@ -320,8 +320,11 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
 
 /// Points go through in blocks: first every point's cell is computed (branch-free, so the
 /// compiler vectorises it), then the block's cells are updated. Dropped points are sent to the
-/// grid's sentinel cell instead of branching.
-const BLOCK: usize = 1024;
+/// grid's sentinel cell instead of branching. 256 points keep the block's buffers (about 6 KB)
+/// and its points (3 or 6 KB) in L1 beside the cells being updated: 1M points took 2-4 % less
+/// time than in blocks of 1024 or 512 (camera and uniform clouds, f32 and f64), and about the
+/// same in blocks of 128.
+const BLOCK: usize = 256;
 /// Points merged at once when they share their run's cell.
 const GROUP: usize = 4;
 
@@ -887,6 +890,8 @@ struct Frame<'g> {
 
 /// Points queued for bucketed adding at most, over all buckets (8 bytes each).
 const SORT_CAP: usize = 1 << 20;
+/// Points a bucket must have room for, or the grid has too many buckets to bucket at all.
+const BUCKET_MIN_CAP: usize = 4096;
 /// Cells per bucket: 2^BUCKET_SHIFT.
 const BUCKET_SHIFT: u32 = 14;
 /// A queued point's cell, below its obstacle bit (bit 31; cells are fewer than 2^31).
@@ -920,7 +925,7 @@ impl Scratch {
     fn ready(&mut self, cells: usize) -> bool {
         let buckets = (cells >> BUCKET_SHIFT) + 1;
         let cap = SORT_CAP / buckets;
-        if cap < 4 * BLOCK {
+        if cap < BUCKET_MIN_CAP {
             return false;
         }
         if self.fill.len() != buckets {
