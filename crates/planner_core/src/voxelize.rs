@@ -1007,17 +1007,9 @@ impl<'g> Frame<'g> {
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 => {
                 // SAFETY: as above.
-                unsafe { add_runs_avx512(b, len, commit) };
-                let r = &b.runs;
-                let n = r.len;
-                let runs = r.packed[..n].iter().zip(&r.neg_lo[..n]).zip(&r.hi[..n]);
-                for ((&p, &neg_lo), &hi) in runs {
-                    let (i, count) = (
-                        (p & (RUN_OBSTACLE - 1)) as usize,
-                        (p >> RUN_COUNT_SHIFT) + 1,
-                    );
-                    let obstacle = (p & RUN_OBSTACLE != 0) as u8;
-                    add_to_cell(evidence, flags, i, count, neg_lo, hi, obstacle);
+                unsafe {
+                    add_runs_avx512(b, len, commit);
+                    commit_runs_avx512(&b.runs, evidence, flags);
                 }
             }
         }
@@ -1488,6 +1480,30 @@ fn add_to_cell(
     (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
     flags[i / FRAME_CELLS] |= (SEEN | (obstacle * SAW_OBSTACLE)) << (i % FRAME_CELLS);
 }
+
+/// Adds the runs [`add_runs_avx512`] found to their cells, as [`add_to_cell`] does (compiled
+/// with BMI2, for the flags' shift).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx2,bmi2,fma,popcnt")]
+fn commit_runs_avx512(r: &Runs, evidence: &mut [CellEvidence], flags: &mut [u8]) {
+    let n = r.len;
+    let runs = r.packed[..n].iter().zip(&r.neg_lo[..n]).zip(&r.hi[..n]);
+    for ((&p, &neg_lo), &hi) in runs {
+        let (i, count) = (
+            (p & (RUN_OBSTACLE - 1)) as usize,
+            (p >> RUN_COUNT_SHIFT) + 1,
+        );
+        let e = &mut evidence[i];
+        e.count = e.count.saturating_add(count);
+        (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
+        // `add_to_cell`'s flags, computed from `p` in u32: the shift by a register is then one
+        // instruction (`shlx`), where the u8 shift that `add_to_cell` compiles to is three.
+        // (Measured: 2-3 % of a 1M camera frame.)
+        let bits = (SEEN as u32 | (p & RUN_OBSTACLE) >> (27 - 4)) << (p % FRAME_CELLS as u32);
+        flags[i / FRAME_CELLS] |= bits as u8;
+    }
+}
+const _: () = assert!(RUN_OBSTACLE == 1 << 27 && SAW_OBSTACLE == 1 << 4);
 
 /// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule
 /// costs a blend). z is finite for every point that reaches a real cell: only the sentinel ever
