@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from offroad.bench.numpy_baseline import VARIANTS, Geometry
-from offroad.bench.voxelize import bench_cloud
+from offroad.bench.voxelize import Row, bench_cloud, verdicts
 from offroad.cli import app
 from offroad.example import DEFAULT_POSE, camera_cloud, ground_height
 from offroad.planner import UNKNOWN, OccupancyGrid, voxelize
@@ -116,8 +116,39 @@ def test_cli_bench_voxelize_prints_one_table() -> None:
     args = ["bench", "voxelize", "--points", "3000", "--repeats", "2", "--cloud", "both"]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
-    for word in ("camera", "uniform", "numpy/offroad", "height", "truncate"):
+    for word in ("camera", "uniform", "numpy/offroad", "height", "truncate", "targets are for"):
         assert word in result.output
+
+
+def _row(points: int, offroad_ms: float, numpy_ms: float) -> Row:
+    return Row(
+        "camera",
+        "float64",
+        points,
+        2.0,
+        offroad_ms,
+        offroad_ms,
+        "truncate",
+        numpy_ms,
+        numpy_ms,
+        {"truncate": numpy_ms},
+    )
+
+
+def test_bench_voxelize_verdicts_judge_the_targets_at_1m_points_only() -> None:
+    met = verdicts([_row(999_750, 1.9, 16.0)])
+    assert met == [
+        "met: camera float64 median 1.90 ms <= 2 ms",
+        "met: camera float64 8.4x numpy >= 8x",
+    ]
+    missed = verdicts([_row(1_000_000, 2.1, 15.0)])
+    assert missed == [
+        "MISSED: camera float64 median 2.10 ms <= 2 ms",
+        "MISSED: camera float64 7.1x numpy >= 8x",
+    ]
+    assert verdicts([_row(3000, 0.1, 1.0)]) == [
+        "camera float64: 3,000 points (the targets are for 1,000,000)"
+    ]
 
 
 def test_cli_bench_voxelize_float64_points() -> None:

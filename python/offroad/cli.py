@@ -783,6 +783,8 @@ def bench_voxelize(
     rows = [bench.bench_cloud(k, points, repeats, dtype=d) for d in dtypes for k in kinds]
     console.print(bench.table(rows, repeats))
     console.print(bench.variants_line(rows))
+    for line in bench.verdicts(rows):
+        console.print(line, highlight=False)
 
 
 @bench_app.command("dstar")

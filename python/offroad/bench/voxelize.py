@@ -19,6 +19,11 @@ from offroad.planner import UNKNOWN, VoxelizeReport, voxelize
 
 CLOUDS = ("camera", "uniform")
 DTYPES = ("float32", "float64")
+# The issue's targets for 1M points on one thread: at most this long, and this many times faster
+# than the fastest numpy baseline.
+TARGET_POINTS = 1_000_000
+TARGET_MS = 2.0
+TARGET_RATIO = 8.0
 NOTE = (
     "offroad also keeps per-cell height min/max/count (height_stats) and checks every label; "
     "the numpy baselines do neither. Steady state: a grid that has already seen the cloud."
@@ -148,6 +153,23 @@ def table(rows: list[Row], repeats: int) -> Table:
             r.numpy_variant,
         )
     return t
+
+
+def verdicts(rows: list[Row]) -> list[str]:
+    """Each row's targets, met or MISSED (they are stated for about 1M points; other sizes are
+    reported, not judged)."""
+    out = []
+    for r in rows:
+        name = f"{r.cloud} {r.dtype}"
+        if abs(r.points - TARGET_POINTS) > TARGET_POINTS // 100:
+            out.append(f"{name}: {r.points:,} points (the targets are for {TARGET_POINTS:,})")
+            continue
+        checks = [
+            (r.offroad_ms <= TARGET_MS, f"median {r.offroad_ms:.2f} ms <= {TARGET_MS:g} ms"),
+            (r.ratio >= TARGET_RATIO, f"{r.ratio:.1f}x numpy >= {TARGET_RATIO:g}x"),
+        ]
+        out += [f"{'met' if ok else 'MISSED'}: {name} {line}" for ok, line in checks]
+    return out
 
 
 def variants_line(rows: list[Row]) -> str:
