@@ -139,12 +139,12 @@ def test_bench_voxelize_verdicts_judge_the_targets_at_1m_points_only() -> None:
     met = verdicts([_row(999_750, 1.9, 16.0)])
     assert met == [
         "met: camera float64 median 1.90 ms <= 2 ms",
-        "met: camera float64 8.4x numpy >= 8x",
+        "met: camera float64 8.42x numpy >= 8x",
     ]
     missed = verdicts([_row(1_000_000, 2.1, 15.0)])
     assert missed == [
         "MISSED: camera float64 median 2.10 ms <= 2 ms",
-        "MISSED: camera float64 7.1x numpy >= 8x",
+        "MISSED: camera float64 7.14x numpy >= 8x",
     ]
     assert verdicts([_row(3000, 0.1, 1.0)]) == [
         "camera float64: 3,000 points (the targets are for 1,000,000)"

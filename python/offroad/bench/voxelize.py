@@ -166,7 +166,7 @@ def verdicts(rows: list[Row]) -> list[str]:
             continue
         checks = [
             (r.offroad_ms <= TARGET_MS, f"median {r.offroad_ms:.2f} ms <= {TARGET_MS:g} ms"),
-            (r.ratio >= TARGET_RATIO, f"{r.ratio:.1f}x numpy >= {TARGET_RATIO:g}x"),
+            (r.ratio >= TARGET_RATIO, f"{r.ratio:.2f}x numpy >= {TARGET_RATIO:g}x"),
         ]
         out += [f"{'met' if ok else 'MISSED'}: {name} {line}" for ok, line in checks]
     return out
