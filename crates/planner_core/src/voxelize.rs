@@ -322,8 +322,8 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
 /// compiler vectorises it), then the block's cells are updated. Dropped points are sent to the
 /// grid's sentinel cell instead of branching. 256 points keep the block's buffers (about 6 KB)
 /// and its points (3 or 6 KB) in L1 beside the cells being updated: 1M points took 2-4 % less
-/// time than in blocks of 1024 or 512 (camera and uniform clouds, f32 and f64), and about the
-/// same in blocks of 128.
+/// time than in blocks of 1024 (camera and uniform clouds, f32 and f64; blocks of 512 were in
+/// between), and blocks of 128 no less (the uniform cloud 1.5 % more).
 const BLOCK: usize = 256;
 /// Points merged at once when they share their run's cell.
 const GROUP: usize = 4;
@@ -1475,10 +1475,15 @@ fn add_to_cell(
     hi: f32,
     obstacle: u8,
 ) {
-    let e = &mut evidence[i];
+    add_evidence(&mut evidence[i], count, neg_lo, hi);
+    flags[i / FRAME_CELLS] |= (SEEN | (obstacle * SAW_OBSTACLE)) << (i % FRAME_CELLS);
+}
+
+/// Adds `count` points whose lowest z is -`neg_lo` and highest `hi` to a cell's evidence.
+#[inline(always)]
+fn add_evidence(e: &mut CellEvidence, count: u32, neg_lo: f32, hi: f32) {
     e.count = e.count.saturating_add(count);
     (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
-    flags[i / FRAME_CELLS] |= (SEEN | (obstacle * SAW_OBSTACLE)) << (i % FRAME_CELLS);
 }
 
 /// Adds the runs [`add_runs_avx512`] found to their cells, as [`add_to_cell`] does (compiled
@@ -1493,17 +1498,17 @@ fn commit_runs_avx512(r: &Runs, evidence: &mut [CellEvidence], flags: &mut [u8])
             (p & (RUN_OBSTACLE - 1)) as usize,
             (p >> RUN_COUNT_SHIFT) + 1,
         );
-        let e = &mut evidence[i];
-        e.count = e.count.saturating_add(count);
-        (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
+        add_evidence(&mut evidence[i], count, neg_lo, hi);
         // `add_to_cell`'s flags, computed from `p` in u32: the shift by a register is then one
         // instruction (`shlx`), where the u8 shift that `add_to_cell` compiles to is three.
         // (Measured: 2-3 % of a 1M camera frame.)
-        let bits = (SEEN as u32 | (p & RUN_OBSTACLE) >> (27 - 4)) << (p % FRAME_CELLS as u32);
+        let bits =
+            (SEEN as u32 | (p & RUN_OBSTACLE) >> OBSTACLE_TO_FLAG) << (p % FRAME_CELLS as u32);
         flags[i / FRAME_CELLS] |= bits as u8;
     }
 }
-const _: () = assert!(RUN_OBSTACLE == 1 << 27 && SAW_OBSTACLE == 1 << 4);
+/// How far a run's obstacle bit lies above the frame flag's.
+const OBSTACLE_TO_FLAG: u32 = RUN_OBSTACLE.trailing_zeros() - SAW_OBSTACLE.trailing_zeros();
 
 /// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule
 /// costs a blend). z is finite for every point that reaches a real cell: only the sentinel ever
