@@ -179,8 +179,9 @@ def test_empty_cloud(dtype: type, labels_dtype: type) -> None:
         lambda wide: np.asfortranarray(wide[:, :3]),
         lambda wide: wide[::-1, 1:4],  # negative stride
         lambda wide: wide[:, ::-2],  # negative column stride (z, y, x reversed order)
+        lambda wide: np.ascontiguousarray(wide[:, :4])[:, :3],  # (N, 4) XYZI's first three
     ],
-    ids=["cols", "rows", "rows-of-n3", "fortran", "reversed-rows", "reversed-cols"],
+    ids=["cols", "rows", "rows-of-n3", "fortran", "reversed-rows", "reversed-cols", "xyzi"],
 )
 def test_non_contiguous_views(dtype: type, view) -> None:  # noqa: ANN001
     rng = np.random.default_rng(5)

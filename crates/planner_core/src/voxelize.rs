@@ -14,8 +14,10 @@
 //! at a time, prefetching the points ahead, on f32 points or on f64 points converted to f32 in
 //! registers, their finiteness told from the f64 values), and re-checks by exact f64 division
 //! the few points within a proven error margin of a cell edge (`edge_margin`); dropped points go
-//! to a sentinel cell instead of a branch. Then `apply` adds the block to the cells by runs of
-//! consecutive points in one cell (an organised camera cloud is mostly such runs). On AVX-512,
+//! to a sentinel cell instead of a branch. (On AVX-512, the first three columns of an (N, 4)
+//! array are read in place too, by masked loads; other strided views are gathered a block at a
+//! time.) Then `apply` adds the block to the cells by runs of consecutive points in one cell
+//! (an organised camera cloud is mostly such runs). On AVX-512,
 //! `add_runs_avx512` splits 16 points at a time into their runs in registers (a segmented scan,
 //! no branch per point) and compresses one entry per run into `Runs`, then adds those to their
 //! cells in one tight loop; on AVX2 or plain, groups of `GROUP` (4) points in the current run's
@@ -238,26 +240,40 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
     let mut frame = Frame::begin(grid, points.nrows(), bucketing);
     let geo = frame.geo;
     let mut block = Block::new();
-    // Contiguous arrays are read in place; strided views (an (N, 4) array's first three columns,
-    // a Fortran-order array, a step slice) are gathered a block at a time into a small buffer.
+    // Contiguous arrays are read in place, and so, on AVX-512, are the first three columns of
+    // rows of four (an (N, 4) XYZI array's `[:, :3]`), but for a last short block; other strided
+    // views (Fortran order, a step slice) are gathered a block at a time into a small buffer.
     let (p, l) = (points.as_slice(), labels.as_slice());
+    let rows4 = matches!(isa, Isa::Avx512) && p.is_none() && points.strides() == [4, 1];
     let (mut pbuf, mut lbuf) = (Vec::new(), Vec::new());
     let n = labels.len();
     for start in (0..n).step_by(BLOCK) {
         let end = (start + BLOCK).min(n);
-        let pc = match p {
-            Some(p) => &p[3 * start..3 * end],
-            None => {
-                gather_rows(points, start..end, &mut pbuf);
-                &pbuf[..]
-            }
-        };
         let lc = match l {
             Some(l) => &l[start..end],
             None => {
                 lbuf.clear();
                 lbuf.extend(labels.slice(ndarray::s![start..end]).iter().copied());
                 &lbuf[..]
+            }
+        };
+        #[cfg(target_arch = "x86_64")]
+        if rows4 && end - start == BLOCK {
+            // SAFETY: rows start..end of a view with strides (4, 1): point k's column c < 3 is
+            // the view's element [start + k, c], 4 * k + c past this pointer, valid for reads
+            // while the view lives; the CPU has AVX-512 (`Isa::detect`).
+            unsafe {
+                let rows = points.as_ptr().add(4 * start);
+                fill_and_locate_rows4_avx512(&geo, &mut block, rows, lc);
+            }
+            frame.apply(isa, &mut block, end - start);
+            continue;
+        }
+        let pc = match p {
+            Some(p) => &p[3 * start..3 * end],
+            None => {
+                gather_rows(points, start..end, &mut pbuf);
+                &pbuf[..]
             }
         };
         fill_and_locate(isa, &geo, &mut block, pc, lc);
@@ -325,6 +341,8 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
 /// time than in blocks of 1024 (camera and uniform clouds, f32 and f64; blocks of 512 were in
 /// between), and blocks of 128 no less (the uniform cloud 1.5 % more).
 const BLOCK: usize = 256;
+// Whole blocks are whole sixteens (`fill_and_locate_rows4_avx512`).
+const _: () = assert!(BLOCK.is_multiple_of(16));
 /// Points merged at once when they share their run's cell.
 const GROUP: usize = 4;
 
@@ -358,8 +376,32 @@ fn fill_and_locate_avx2<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx512dq,avx2,bmi2,fma,popcnt")]
 fn fill_and_locate_avx512<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
-    let head = locate16_avx512(geo, b, pc, lc.len().min(BLOCK));
+    let len = lc.len().min(BLOCK);
+    assert!(pc.len() >= 3 * len, "3 coordinates a point");
+    // SAFETY: the 3 * len coordinates of `pc` are valid for reads.
+    let head = unsafe { locate16_avx512::<T, 3>(geo, b, pc.as_ptr(), len) };
     geo.locate(b, pc, lc, head);
+}
+
+/// [`fill_and_locate_avx512`] for a whole number of sixteens of points that are the first
+/// three columns of rows of four, read in place from `rows` (row 0 of the block).
+///
+/// # Safety
+/// For every point k < `lc.len()`, `rows.add(4 * k + c)` for c < 3 must be valid for reads of
+/// an initialised `T` (the fourth column is never read), and the CPU must have AVX-512.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx512dq,avx2,bmi2,fma,popcnt")]
+unsafe fn fill_and_locate_rows4_avx512<T: Coord, L: Label>(
+    geo: &Geometry,
+    b: &mut Block,
+    rows: *const T,
+    lc: &[L],
+) {
+    let len = lc.len().min(BLOCK);
+    assert!(len.is_multiple_of(16), "whole sixteens");
+    // SAFETY: the caller's.
+    let head = unsafe { locate16_avx512::<T, 4>(geo, b, rows, len) };
+    geo.locate::<T, L>(b, &[], lc, head);
 }
 
 #[inline(always)]
@@ -573,59 +615,123 @@ const fn deinterleave(c: usize) -> ([i32; 16], [i32; 16]) {
 /// anyway, at worst re-checked), and only z is tested for finiteness unless some point of the 16
 /// is dropped (a non-finite x or y converts to i32::MIN, which is outside), when all three are
 /// tested for the report's count. (f64 points: finiteness from the f64 values, as there.)
+///
+/// Point k is the first three values of row k at `rows`, rows being S values apart: S = 3 for
+/// contiguous (N, 3) points, S = 4 for an (N, 4) array's first three columns, whose fourth is
+/// skipped by masked loads (never read) and one more shuffle a coordinate.
+///
+/// # Safety
+/// For every point k < `len`, `rows.add(S * k + c)` for c < S (c < 3 when S = 4) must be valid
+/// for reads of an initialised `T`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx512dq,avx2,bmi2,fma,popcnt")]
-fn locate16_avx512<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize) -> Head {
+unsafe fn locate16_avx512<T: Coord, const S: usize>(
+    geo: &Geometry,
+    b: &mut Block,
+    rows: *const T,
+    len: usize,
+) -> Head {
     use std::arch::x86_64::*;
-    if T::as_f32(pc).is_none() && T::as_f64(pc).is_none() {
+    const { assert!(S == 3 || S == 4) };
+    // f32 or f64 (the slices tell which; a Coord of neither is left to `Geometry::locate`).
+    let f32s = T::as_f32(&[]).is_some();
+    if !f32s && T::as_f64(&[]).is_none() {
         return Head::default();
     }
-    // Sixteen points' 48 coordinates as three f32 registers, and, for f64 input, which of the
-    // points have three finite coordinates (as in `locate8_avx2`).
-    let load = |p: &[T]| -> (__m512, __m512, __m512, Option<u16>) {
-        if let Some(p) = T::as_f32(p) {
-            // SAFETY: `p` holds 48 f32, read unaligned.
-            unsafe {
-                (
-                    _mm512_loadu_ps(p.as_ptr()),
-                    _mm512_loadu_ps(p.as_ptr().add(16)),
-                    _mm512_loadu_ps(p.as_ptr().add(32)),
-                    None,
-                )
-            }
+    // SAFETY: [i32; 16] and __m512i are both 64 plain bytes; every bit pattern is valid.
+    let idx = |a: [i32; 16]| unsafe { std::mem::transmute::<[i32; 16], __m512i>(a) };
+    // Rows of three: the lanes of coordinate c of 16 points in the first two registers'
+    // concatenation, then in (that pick, the third register).
+    const X: ([i32; 16], [i32; 16]) = deinterleave(0);
+    const Y: ([i32; 16], [i32; 16]) = deinterleave(1);
+    const Z: ([i32; 16], [i32; 16]) = deinterleave(2);
+    let (x1, x2, y1, y2, z1, z2) = (idx(X.0), idx(X.1), idx(Y.0), idx(Y.1), idx(Z.0), idx(Z.1));
+    // Rows of four: x of 8 points then y of 8 points from two registers (4 points each), and z
+    // of 8 points (then anything).
+    let xy4 = idx(std::array::from_fn(|l| {
+        (4 * (l % 8) + l / 8) as i32 % 16 + 16 * ((l % 8) / 4) as i32
+    }));
+    let z4 = idx(std::array::from_fn(|l| {
+        (4 * (l % 8) + 2) as i32 % 16 + 16 * ((l % 8) / 4) as i32
+    }));
+    // Sixteen points' x, y and z as f32 registers, and, for f64 input, which of the points have
+    // three finite coordinates (as in `locate8_avx2`).
+    // SAFETY (of each call): `p` is row k of the block, for a sixteen k..k + 16 of points all
+    // valid for reads (the caller's).
+    let load = |p: *const T| -> (__m512, __m512, __m512, Option<u16>) {
+        // The 16 * S coordinates as S f32 registers (rows of four without their fourth column,
+        // by masked loads, which do not read it), and for f64, which are not finite.
+        let (v, bad): ([__m512; 4], Option<u64>) = if f32s {
+            let p = p.cast::<f32>();
+            // SAFETY: as above; read unaligned.
+            let v = std::array::from_fn(|i| unsafe {
+                match (S, i) {
+                    (3, 3) => _mm512_setzero_ps(),
+                    (3, _) => _mm512_loadu_ps(p.add(16 * i)),
+                    _ => _mm512_maskz_loadu_ps(0x7777, p.add(16 * i)),
+                }
+            });
+            (v, None)
         } else {
-            let p = T::as_f64(p).expect("f32 or f64");
-            // SAFETY: `p` holds 48 f64, read unaligned.
-            let d: [__m512d; 6] =
-                std::array::from_fn(|i| unsafe { _mm512_loadu_pd(p.as_ptr().add(8 * i)) });
+            let p = p.cast::<f64>();
+            // SAFETY: as above; read unaligned.
+            let d: [__m512d; 8] = std::array::from_fn(|i| unsafe {
+                match (S, i) {
+                    (3, 6..) => _mm512_setzero_pd(),
+                    (3, _) => _mm512_loadu_pd(p.add(8 * i)),
+                    _ => _mm512_maskz_loadu_pd(0x77, p.add(8 * i)),
+                }
+            });
             // `vfpclasspd` categories: NaN (quiet or signalling) and either infinity.
             const NONFINITE: i32 = 0x01 | 0x08 | 0x10 | 0x80;
-            // Bit c of the 48: coordinate c (3j + axis) is not finite.
-            let bad = d.iter().enumerate().fold(0u64, |bad, (i, v)| {
+            // Bit c: coordinate c (S j + axis) is not finite.
+            let bad = d[..2 * S].iter().enumerate().fold(0u64, |bad, (i, v)| {
                 bad | (_mm512_fpclass_pd_mask::<NONFINITE>(*v) as u64) << (8 * i)
             });
-            let point_bad = any_of_three(bad, 16) as u16;
             let half = |a: __m512d, b: __m512d| {
                 _mm512_insertf32x8::<1>(
                     _mm512_castps256_ps512(_mm512_cvtpd_ps(a)),
                     _mm512_cvtpd_ps(b),
                 )
             };
-            (
+            let v = [
                 half(d[0], d[1]),
                 half(d[2], d[3]),
                 half(d[4], d[5]),
-                Some(!point_bad),
+                half(d[6], d[7]),
+            ];
+            (v, Some(bad))
+        };
+        let (x, y, z) = if S == 3 {
+            let pick =
+                |i1, i2| _mm512_permutex2var_ps(_mm512_permutex2var_ps(v[0], i1, v[1]), i2, v[2]);
+            (pick(x1, x2), pick(y1, y2), pick(z1, z2))
+        } else {
+            let (lo, hi) = (
+                _mm512_permutex2var_ps(v[0], xy4, v[1]),
+                _mm512_permutex2var_ps(v[2], xy4, v[3]),
+            );
+            let (zlo, zhi) = (
+                _mm512_permutex2var_ps(v[0], z4, v[1]),
+                _mm512_permutex2var_ps(v[2], z4, v[3]),
+            );
+            (
+                _mm512_shuffle_f32x4::<0x44>(lo, hi),
+                _mm512_shuffle_f32x4::<0xee>(lo, hi),
+                _mm512_shuffle_f32x4::<0x44>(zlo, zhi),
             )
-        }
+        };
+        // A point is bad when any of its three coordinates is (bits S j .. S j + 2).
+        let fin = bad.map(|bad| {
+            if S == 3 {
+                !(any_of_three(bad, 16) as u16)
+            } else {
+                !(_pext_u64(bad | bad >> 1 | bad >> 2, 0x1111_1111_1111_1111) as u16)
+            }
+        });
+        (x, y, z, fin)
     };
-    const X: ([i32; 16], [i32; 16]) = deinterleave(0);
-    const Y: ([i32; 16], [i32; 16]) = deinterleave(1);
-    const Z: ([i32; 16], [i32; 16]) = deinterleave(2);
     const FLOOR: i32 = _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC;
-    // SAFETY: [i32; 16] and __m512i are both 64 plain bytes; every bit pattern is valid.
-    let idx = |a: [i32; 16]| unsafe { std::mem::transmute::<[i32; 16], __m512i>(a) };
-    let (x1, x2, y1, y2, z1, z2) = (idx(X.0), idx(X.1), idx(Y.0), idx(Y.1), idx(Z.0), idx(Z.1));
     let axis = |o: f32, n: u32, m: f32| {
         (
             _mm512_set1_ps(o),
@@ -651,15 +757,13 @@ fn locate16_avx512<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize
     };
     let mut nonfinite = 0usize;
     let done = len / 16 * 16;
-    for (k, p) in (0..done).step_by(16).zip(pc[..3 * done].chunks_exact(48)) {
-        let (v0, v1, v2, finite) = load(p);
-        let ahead = p.as_ptr().cast::<i8>().wrapping_add(PREFETCH_AHEAD);
-        for line in 0..3 * size_of::<T>() / 4 {
+    for k in (0..done).step_by(16) {
+        let p = rows.wrapping_add(S * k);
+        let (x, y, z, finite) = load(p);
+        let ahead = p.cast::<i8>().wrapping_add(PREFETCH_AHEAD);
+        for line in 0..S * size_of::<T>() / 4 {
             _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64 * line));
         }
-        let x = _mm512_permutex2var_ps(_mm512_permutex2var_ps(v0, x1, v1), x2, v2);
-        let y = _mm512_permutex2var_ps(_mm512_permutex2var_ps(v0, y1, v1), y2, v2);
-        let z = _mm512_permutex2var_ps(_mm512_permutex2var_ps(v0, z1, v1), z2, v2);
         let (ix, in_x, near_x) = fast(x, ox, wx, mx, mx1);
         let (iy, in_y, near_y) = fast(y, oy, hy, my, my1);
         let e = |v: __m512| _mm512_and_si512(_mm512_castps_si512(v), exponent);
@@ -690,7 +794,9 @@ fn locate16_avx512<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize
         while near != 0 {
             let j = near.trailing_zeros() as usize;
             near &= near - 1;
-            cells[j] = geo.exact_cell(p[3 * j].to_f64(), p[3 * j + 1].to_f64());
+            // SAFETY: point k + j's x and y are valid for reads (the caller's).
+            let (x, y) = unsafe { (*p.add(S * j), *p.add(S * j + 1)) };
+            cells[j] = geo.exact_cell(x.to_f64(), y.to_f64());
         }
     }
     Head { done, nonfinite }
@@ -818,11 +924,13 @@ impl Geometry {
 
     /// Fills `b.cell` for the first `len` points: the flat cell index, or the sentinel for a
     /// dropped point; counts the block's used and non-finite points. `original(k)` gives point
-    /// k's (x, y) as given, for the exact check near cell edges.
+    /// k's (x, y) as given, for the exact check near cell edges. `pc` is not read for the
+    /// `head.done` points a hand-vectorised pass located.
     #[inline(always)]
     fn locate<T: Coord, L: Label>(&self, b: &mut Block, pc: &[T], lc: &[L], head: Head) {
         let len = lc.len().min(BLOCK);
-        let pc = &pc[..3 * len];
+        // (Points the hand-vectorised pass located are not read again: `pc` may then be empty.)
+        let pc = &pc[..if head.done < len { 3 * len } else { 0 }];
         let original = |k: usize| (pc[3 * k].to_f64(), pc[3 * k + 1].to_f64());
         let Head {
             done,
@@ -1767,7 +1875,7 @@ mod tests {
             let rb = voxelize(&mut b, standard.view(), labels.view()).unwrap();
             prop_assert_eq!(&ra, &rb);
             prop_assert_eq!(a.values(), b.values());
-            let (mut a, mut b) = (grid.clone(), grid);
+            let (mut a, mut b) = (grid.clone(), grid.clone());
             let ra = voxelize(&mut a, reversed, reversed_labels).unwrap();
             let (rows, rev) = (reversed.as_standard_layout(), reversed_labels.as_standard_layout());
             prop_assert!(rows.as_slice().is_some() && rev.as_slice().is_some());
@@ -1776,6 +1884,32 @@ mod tests {
             prop_assert_eq!(a.values(), b.values());
             for i in 0..a.values().len() {
                 prop_assert_eq!(a.height_evidence(i), b.height_evidence(i));
+            }
+            // The first three columns of rows of four (read in place on AVX-512, but for a last
+            // short block), f32 and f64, on every instruction set: the fourth column, NaN, must
+            // never be read.
+            let mut four = Array2::<f64>::from_elem((n, 4), f64::NAN);
+            four.slice_mut(ndarray::s![.., ..3]).assign(&columns.t());
+            let four32 = four.mapv(|v| v as f32);
+            for isa in isas() {
+                let (mut a, mut b) = (grid.clone(), grid.clone());
+                let view = four.slice(ndarray::s![.., ..3]);
+                prop_assert!(n < 2 || view.strides() == [4, 1]);
+                let ra = voxelize_on(isa, Bucketing::Auto, &mut a, view, labels.view()).unwrap();
+                let rb = voxelize_on(isa, Bucketing::Auto, &mut b, standard.view(), labels.view()).unwrap();
+                prop_assert_eq!(&ra, &rb);
+                prop_assert_eq!(a.values(), b.values());
+                let (mut c, mut d) = (grid.clone(), grid.clone());
+                let view = four32.slice(ndarray::s![.., ..3]);
+                let contiguous = view.as_standard_layout();
+                let rc = voxelize_on(isa, Bucketing::Auto, &mut c, view, labels.view()).unwrap();
+                let rd = voxelize_on(isa, Bucketing::Auto, &mut d, contiguous.view(), labels.view()).unwrap();
+                prop_assert_eq!(&rc, &rd);
+                prop_assert_eq!(c.values(), d.values());
+                for i in 0..a.values().len() {
+                    prop_assert_eq!(a.height_evidence(i), b.height_evidence(i));
+                    prop_assert_eq!(c.height_evidence(i), d.height_evidence(i));
+                }
             }
         }
     }
