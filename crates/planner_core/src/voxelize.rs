@@ -757,8 +757,8 @@ unsafe fn locate16_avx512<T: Coord, const S: usize>(
     };
     let mut nonfinite = 0usize;
     let done = len / 16 * 16;
+    let mut p = rows;
     for k in (0..done).step_by(16) {
-        let p = rows.wrapping_add(S * k);
         let (x, y, z, finite) = load(p);
         let ahead = p.cast::<i8>().wrapping_add(PREFETCH_AHEAD);
         for line in 0..S * size_of::<T>() / 4 {
@@ -798,6 +798,7 @@ unsafe fn locate16_avx512<T: Coord, const S: usize>(
             let (x, y) = unsafe { (*p.add(S * j), *p.add(S * j + 1)) };
             cells[j] = geo.exact_cell(x.to_f64(), y.to_f64());
         }
+        p = p.wrapping_add(16 * S);
     }
     Head { done, nonfinite }
 }
