@@ -14,7 +14,7 @@ export PYO3_PYTHON := $(CURDIR)/$(VENV)/bin/python
 PY_LIBDIR = $(shell $(PY) -c 'import sysconfig; print(sysconfig.get_config_var("LIBDIR") or "")')
 WITH_LIBPYTHON = LD_LIBRARY_PATH="$(PY_LIBDIR)$${LD_LIBRARY_PATH:+:$$LD_LIBRARY_PATH}"
 
-.PHONY: setup browser demo test bench
+.PHONY: setup browser portable demo test bench
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -47,12 +47,28 @@ browser:
 	    "tests/test_label_browser.py skips"; \
 	fi
 
+# The pure-Rust core must also build for aarch64 (Jetson-class robot computers), where none of
+# the x86 kernels exist: clippy for that target, warnings as errors, with the tests and
+# benches. rustup adds the target's standard library when it is missing; under CI a failed
+# download fails the run rather than skipping the check unseen.
+AARCH64 := aarch64-unknown-linux-gnu
+portable:
+	@if rustup target list --installed 2>/dev/null | grep -qx $(AARCH64) \
+	    || rustup target add $(AARCH64) >/dev/null 2>&1; then \
+	  cargo clippy -q -p planner_core --all-targets --target $(AARCH64) -- -D warnings; \
+	elif [ "$${CI:-}" = true ]; then \
+	  echo "portable: rustup could not add $(AARCH64)" >&2; exit 1; \
+	else \
+	  echo "portable: no $(AARCH64) standard library (rustup target add $(AARCH64)): skipped"; \
+	fi
+
 demo: setup
 	$(VENV)/bin/offroad demo --out out/demo
 
 test: setup browser
 	cargo fmt --all -- --check
 	$(WITH_LIBPYTHON) cargo clippy --workspace --all-targets -- -D warnings
+	$(MAKE) --no-print-directory portable
 	$(WITH_LIBPYTHON) cargo test --workspace
 	$(VENV)/bin/ruff check python tests
 	$(PY) -m mypy.stubtest offroad._planner

@@ -244,6 +244,7 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
     // rows of four (an (N, 4) XYZI array's `[:, :3]`), but for a last short block; other strided
     // views (Fortran order, a step slice) are gathered a block at a time into a small buffer.
     let (p, l) = (points.as_slice(), labels.as_slice());
+    #[cfg(target_arch = "x86_64")]
     let rows4 = matches!(isa, Isa::Avx512) && p.is_none() && points.strides() == [4, 1];
     let (mut pbuf, mut lbuf) = (Vec::new(), Vec::new());
     let n = labels.len();
@@ -413,6 +414,7 @@ fn fill_and_locate_generic<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc
 /// them. Measured on the 1M camera cloud: 6 or 12 KB ahead made f64 points 5-8 % slower (the
 /// lines wait in L1 through a block's adds and are evicted, one thinks), and f32 points are the
 /// same at 3 and 6 KB.
+#[cfg(target_arch = "x86_64")]
 const PREFETCH_AHEAD: usize = 3072;
 
 /// What a hand-vectorised pass did for the first `done` points of a block (near-edge points
@@ -813,6 +815,7 @@ struct Block {
     nonfinite: usize,
     used: usize,
     /// Runs found by [`add_runs_avx512`], to be added to their cells.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     runs: Runs,
 }
 
@@ -871,6 +874,7 @@ struct Geometry {
     w: f32,
     h: f32,
     width: u32,
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     height: u32,
     sentinel: u32,
 }
@@ -1617,6 +1621,7 @@ fn commit_runs_avx512(r: &Runs, evidence: &mut [CellEvidence], flags: &mut [u8])
     }
 }
 /// How far a run's obstacle bit lies above the frame flag's.
+#[cfg(target_arch = "x86_64")]
 const OBSTACLE_TO_FLAG: u32 = RUN_OBSTACLE.trailing_zeros() - SAW_OBSTACLE.trailing_zeros();
 
 /// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule
@@ -1699,6 +1704,7 @@ mod tests {
 
     /// Every instruction-set path this CPU can run.
     fn isas() -> Vec<Isa> {
+        #[cfg_attr(not(target_arch = "x86_64"), allow(unused_mut))]
         let mut all = vec![Isa::Generic];
         #[cfg(target_arch = "x86_64")]
         {
