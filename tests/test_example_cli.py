@@ -122,16 +122,16 @@ def test_cli_bench_voxelize_prints_one_table() -> None:
 
 def _row(points: int, offroad_ms: float, numpy_ms: float) -> Row:
     return Row(
-        "camera",
-        "float64",
-        points,
-        2.0,
-        offroad_ms,
-        offroad_ms,
-        "truncate",
-        numpy_ms,
-        numpy_ms,
-        {"truncate": numpy_ms},
+        cloud="camera",
+        dtype="float64",
+        points=points,
+        offroad_first_ms=2.0,
+        offroad_ms=offroad_ms,
+        offroad_min_ms=offroad_ms,
+        numpy_variant="truncate",
+        numpy_ms=numpy_ms,
+        numpy_min_ms=numpy_ms,
+        variants_ms={"truncate": numpy_ms},
     )
 
 
