@@ -285,7 +285,8 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
 
 /// Copies rows `rows` of an (N, 3) view with any strides into `out`, x y z after x y z. (By raw
 /// strided reads: ndarray's own iterator over the slice measured twice as slow on a whole call,
-/// 5.27 against 2.55 ms for a 1M-point `xyzi[:, :3]` camera cloud.)
+/// 5.27 against 2.55 ms for a 1M-point `xyzi[:, :3]` camera cloud, when such views were still
+/// gathered on AVX-512 too; they now are only elsewhere, and in a last short block.)
 fn gather_rows<T: Copy>(points: ArrayView2<'_, T>, rows: std::ops::Range<usize>, out: &mut Vec<T>) {
     assert!(rows.end <= points.nrows() && points.ncols() == 3);
     let (row, col) = (points.strides()[0], points.strides()[1]);
