@@ -14,9 +14,9 @@
 //! at a time, prefetching the points ahead, on f32 points or on f64 points converted to f32 in
 //! registers, their finiteness told from the f64 values), and re-checks by exact f64 division
 //! the few points within a proven error margin of a cell edge (`edge_margin`); dropped points go
-//! to a sentinel cell instead of a branch. (On AVX-512, the first three columns of an (N, 4)
-//! array are read in place too, by masked loads; other strided views are gathered a block at a
-//! time.) Then `apply` adds the block to the cells by runs of consecutive points in one cell
+//! to a sentinel cell instead of a branch. (On AVX2 and AVX-512, the first three columns of an
+//! (N, 4) array are read in place too, by masked loads; other strided views are gathered a block
+//! at a time.) Then `apply` adds the block to the cells by runs of consecutive points in one cell
 //! (an organised camera cloud is mostly such runs). On AVX-512,
 //! `add_runs_avx512` splits 16 points at a time into their runs in registers (a segmented scan,
 //! no branch per point) and compresses one entry per run into `Runs`, then adds those to their
@@ -240,12 +240,13 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
     let mut frame = Frame::begin(grid, points.nrows(), bucketing);
     let geo = frame.geo;
     let mut block = Block::new();
-    // Contiguous arrays are read in place, and so, on AVX-512, are the first three columns of
-    // rows of four (an (N, 4) XYZI array's `[:, :3]`), but for a last short block; other strided
-    // views (Fortran order, a step slice) are gathered a block at a time into a small buffer.
+    // Contiguous arrays are read in place, and so, on AVX2 and AVX-512, are the first three
+    // columns of rows of four (an (N, 4) XYZI array's `[:, :3]`), but for a last short block;
+    // other strided views (Fortran order, a step slice) are gathered a block at a time into a
+    // small buffer.
     let (p, l) = (points.as_slice(), labels.as_slice());
     #[cfg(target_arch = "x86_64")]
-    let rows4 = matches!(isa, Isa::Avx512) && p.is_none() && points.strides() == [4, 1];
+    let rows4 = matches!(isa, Isa::Avx512 | Isa::Avx2) && p.is_none() && points.strides() == [4, 1];
     let (mut pbuf, mut lbuf) = (Vec::new(), Vec::new());
     let n = labels.len();
     for start in (0..n).step_by(BLOCK) {
@@ -262,10 +263,14 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
         if rows4 && end - start == BLOCK {
             // SAFETY: rows start..end of a view with strides (4, 1): point k's column c < 3 is
             // the view's element [start + k, c], 4 * k + c past this pointer, valid for reads
-            // while the view lives; the CPU has AVX-512 (`Isa::detect`).
+            // while the view lives; the CPU has the instruction set (`Isa::detect`).
             unsafe {
                 let rows = points.as_ptr().add(4 * start);
-                fill_and_locate_rows4_avx512(&geo, &mut block, rows, lc);
+                if isa == Isa::Avx512 {
+                    fill_and_locate_rows4_avx512(&geo, &mut block, rows, lc);
+                } else {
+                    fill_and_locate_rows4_avx2(&geo, &mut block, rows, lc);
+                }
             }
             frame.apply(isa, &mut block, end - start);
             continue;
@@ -286,7 +291,7 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
 /// Copies rows `rows` of an (N, 3) view with any strides into `out`, x y z after x y z. (By raw
 /// strided reads: ndarray's own iterator over the slice measured twice as slow on a whole call,
 /// 5.27 against 2.55 ms for a 1M-point `xyzi[:, :3]` camera cloud, when such views were still
-/// gathered on AVX-512 too; they now are only elsewhere, and in a last short block.)
+/// gathered on AVX-512 too; they now are only on CPUs without AVX2, and in a last short block.)
 fn gather_rows<T: Copy>(points: ArrayView2<'_, T>, rows: std::ops::Range<usize>, out: &mut Vec<T>) {
     assert!(rows.end <= points.nrows() && points.ncols() == 3);
     let (row, col) = (points.strides()[0], points.strides()[1]);
@@ -343,7 +348,7 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
 /// time than in blocks of 1024 (camera and uniform clouds, f32 and f64; blocks of 512 were in
 /// between), and blocks of 128 no less (the uniform cloud 1.5 % more).
 const BLOCK: usize = 256;
-// Whole blocks are whole sixteens (`fill_and_locate_rows4_avx512`).
+// Whole blocks are whole sixteens (`fill_and_locate_rows4_avx512`, and eights for `_avx2`).
 const _: () = assert!(BLOCK.is_multiple_of(16));
 /// Points merged at once when they share their run's cell.
 const GROUP: usize = 4;
@@ -371,8 +376,32 @@ fn fill_and_locate<T: Coord, L: Label>(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,bmi2,fma,popcnt")]
 fn fill_and_locate_avx2<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &[T], lc: &[L]) {
-    let head = locate8_avx2(geo, b, pc, lc.len().min(BLOCK));
+    let len = lc.len().min(BLOCK);
+    assert!(pc.len() >= 3 * len, "3 coordinates a point");
+    // SAFETY: the 3 * len coordinates of `pc` are valid for reads.
+    let head = unsafe { locate8_avx2::<T, 3>(geo, b, pc.as_ptr(), len) };
     geo.locate(b, pc, lc, head);
+}
+
+/// [`fill_and_locate_avx2`] for a whole number of eights of points that are the first three
+/// columns of rows of four, read in place from `rows` (row 0 of the block).
+///
+/// # Safety
+/// For every point k < `lc.len()`, `rows.add(4 * k + c)` for c < 3 must be valid for reads of
+/// an initialised `T` (the fourth column is never read), and the CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi2,fma,popcnt")]
+unsafe fn fill_and_locate_rows4_avx2<T: Coord, L: Label>(
+    geo: &Geometry,
+    b: &mut Block,
+    rows: *const T,
+    lc: &[L],
+) {
+    let len = lc.len().min(BLOCK);
+    assert!(len.is_multiple_of(8), "whole eights");
+    // SAFETY: the caller's.
+    let head = unsafe { locate8_avx2::<T, 4>(geo, b, rows, len) };
+    geo.locate::<T, L>(b, &[], lc, head);
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -435,41 +464,85 @@ struct Head {
 /// tested on the floor's i32, and that a finite point near a cell edge is re-checked wherever it
 /// lies, not only within a cell of the grid (a few more exact divisions, for one test less).
 /// Near-edge points are re-checked here.
+///
+/// Point k is the first three values of row k at `rows`, rows being S values apart: S = 3 for
+/// contiguous (N, 3) points, S = 4 for an (N, 4) array's first three columns, whose fourth is
+/// skipped by masked loads (never read) and transposed four rows at a time.
+///
+/// # Safety
+/// For every point k < `len`, `rows.add(S * k + c)` for c < S (c < 3 when S = 4) must be valid
+/// for reads of an initialised `T`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,bmi2,fma,popcnt")]
-fn locate8_avx2<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize) -> Head {
+unsafe fn locate8_avx2<T: Coord, const S: usize>(
+    geo: &Geometry,
+    b: &mut Block,
+    rows: *const T,
+    len: usize,
+) -> Head {
     use std::arch::x86_64::*;
-    if T::as_f32(pc).is_none() && T::as_f64(pc).is_none() {
+    const { assert!(S == 3 || S == 4) };
+    let f32s = T::as_f32(&[]).is_some();
+    if !f32s && T::as_f64(&[]).is_none() {
         return Head::default();
     }
-    // Eight points' 24 coordinates as three f32 registers, and, for f64 input, which of the
-    // points have three finite coordinates (a finite f64 beyond f32's range converts to an
-    // infinity, so the f32 values cannot tell).
-    let load = |p: &[T]| -> (__m256, __m256, __m256, Option<i32>) {
-        if let Some(p) = T::as_f32(p) {
-            // SAFETY: `p` holds 24 f32, read unaligned.
-            unsafe {
-                (
-                    _mm256_loadu_ps(p.as_ptr()),
-                    _mm256_loadu_ps(p.as_ptr().add(8)),
-                    _mm256_loadu_ps(p.as_ptr().add(16)),
-                    None,
-                )
-            }
+    let order = |a: [i32; 8]| _mm256_setr_epi32(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]);
+    // Rows of four, four f32 lanes a row: the lanes of x, y and z of points 0, 2, 4, 6, 1, 3, 5,
+    // 7 after the transposition below; this puts them back in order.
+    let rows4_order = order([0, 4, 1, 5, 2, 6, 3, 7]);
+    // Rows of three, after blending (below): x, y and z of the points in some order; these put
+    // them in order.
+    let (px, py, pz) = (
+        order([0, 3, 6, 1, 4, 7, 2, 5]),
+        order([1, 4, 7, 2, 5, 0, 3, 6]),
+        order([2, 5, 0, 3, 6, 1, 4, 7]),
+    );
+    // Lanes 0-2 of each row of four, for masked loads.
+    let three = _mm256_setr_epi32(-1, -1, -1, 0, -1, -1, -1, 0);
+    let three_pd = _mm256_setr_epi64x(-1, -1, -1, 0);
+    // Eight points' x, y and z as f32 registers, and, for f64 input, which of the points have
+    // three finite coordinates (a finite f64 beyond f32's range converts to an infinity, so the
+    // f32 values cannot tell).
+    // SAFETY (of each call): `p` is row k of the block, for an eight k..k + 8 of points all
+    // valid for reads (the caller's).
+    let load = |p: *const T| -> (__m256, __m256, __m256, Option<i32>) {
+        // The 8 * S coordinates as S f32 registers (rows of four as two rows a register, their
+        // fourth column zero, by masked loads, which do not read it), and for f64, which points
+        // are not finite.
+        let (v, finite): ([__m256; 4], Option<i32>) = if f32s {
+            let p = p.cast::<f32>();
+            // SAFETY: as above; read unaligned.
+            let v = std::array::from_fn(|i| unsafe {
+                match (S, i) {
+                    (3, 3) => _mm256_setzero_ps(),
+                    (3, _) => _mm256_loadu_ps(p.add(8 * i)),
+                    _ => _mm256_maskload_ps(p.add(8 * i), three),
+                }
+            });
+            (v, None)
         } else {
-            let p = T::as_f64(p).expect("f32 or f64");
-            // SAFETY: `p` holds 24 f64, read unaligned.
-            let d: [__m256d; 6] =
-                std::array::from_fn(|i| unsafe { _mm256_loadu_pd(p.as_ptr().add(4 * i)) });
+            let p = p.cast::<f64>();
+            // SAFETY: as above; read unaligned.
+            let d: [__m256d; 8] = std::array::from_fn(|i| unsafe {
+                match (S, i) {
+                    (3, 6..) => _mm256_setzero_pd(),
+                    (3, _) => _mm256_loadu_pd(p.add(4 * i)),
+                    _ => _mm256_maskload_pd(p.add(4 * i), three_pd),
+                }
+            });
             let exponent = _mm256_set1_epi64x(0x7ff0_0000_0000_0000);
-            // Bit c of the 24: coordinate c (3j + axis) is not finite.
-            let mut bad = 0u32;
-            for (i, v) in d.iter().enumerate() {
+            // Bit c: coordinate c (S j + axis) is not finite.
+            let bad = d[..2 * S].iter().enumerate().fold(0u64, |bad, (i, v)| {
                 let e = _mm256_and_si256(_mm256_castpd_si256(*v), exponent);
                 let m = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(e, exponent)));
-                bad |= (m as u32) << (4 * i);
-            }
-            let point_bad = any_of_three(bad as u64, 8) as u32;
+                bad | (m as u64) << (4 * i)
+            });
+            // A point is bad when any of its three coordinates is (bits S j .. S j + 2).
+            let point_bad = if S == 3 {
+                any_of_three(bad, 8)
+            } else {
+                _pext_u64(bad | bad >> 1 | bad >> 2, 0x1111_1111)
+            };
             let half = |a: __m256d, b: __m256d| {
                 _mm256_insertf128_ps::<1>(
                     _mm256_castps128_ps256(_mm256_cvtpd_ps(a)),
@@ -477,22 +550,46 @@ fn locate8_avx2<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize) -
                 )
             };
             (
-                half(d[0], d[1]),
-                half(d[2], d[3]),
-                half(d[4], d[5]),
+                [
+                    half(d[0], d[1]),
+                    half(d[2], d[3]),
+                    half(d[4], d[5]),
+                    half(d[6], d[7]),
+                ],
                 Some(!point_bad as i32 & 0xff),
             )
-        }
+        };
+        let (x, y, z) = if S == 3 {
+            // Blending picks each coordinate's lanes (x of point j is at 3j, so in register
+            // j*3/8 at lane j*3%8), a permutation puts them in order.
+            let x = _mm256_blend_ps::<0x24>(_mm256_blend_ps::<0x92>(v[0], v[1]), v[2]);
+            let y = _mm256_blend_ps::<0x49>(_mm256_blend_ps::<0x24>(v[0], v[1]), v[2]);
+            let z = _mm256_blend_ps::<0x92>(_mm256_blend_ps::<0x49>(v[0], v[1]), v[2]);
+            (
+                _mm256_permutevar8x32_ps(x, px),
+                _mm256_permutevar8x32_ps(y, py),
+                _mm256_permutevar8x32_ps(z, pz),
+            )
+        } else {
+            // Register i holds rows 2i and 2i + 1, one a 128-bit lane: a 4 x 4 transposition
+            // within lanes gives x (then y, z) of points 0, 2, 4, 6 | 1, 3, 5, 7.
+            let (t0, t1) = (
+                _mm256_unpacklo_ps(v[0], v[1]),
+                _mm256_unpackhi_ps(v[0], v[1]),
+            );
+            let (t2, t3) = (
+                _mm256_unpacklo_ps(v[2], v[3]),
+                _mm256_unpackhi_ps(v[2], v[3]),
+            );
+            (
+                _mm256_permutevar8x32_ps(_mm256_shuffle_ps::<0x44>(t0, t2), rows4_order),
+                _mm256_permutevar8x32_ps(_mm256_shuffle_ps::<0xee>(t0, t2), rows4_order),
+                _mm256_permutevar8x32_ps(_mm256_shuffle_ps::<0x44>(t1, t3), rows4_order),
+            )
+        };
+        (x, y, z, finite)
     };
     const FLOOR: i32 = _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC;
-    // Eight interleaved points in three registers: blending picks each coordinate's lanes (x of
-    // point j is at 3j, so in register j*3/8 at lane j*3%8), a permutation puts them in order.
-    let order = |a: [i32; 8]| _mm256_setr_epi32(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]);
-    let (px, py, pz) = (
-        order([0, 3, 6, 1, 4, 7, 2, 5]),
-        order([1, 4, 7, 2, 5, 0, 3, 6]),
-        order([2, 5, 0, 3, 6, 1, 4, 7]),
-    );
     let axis = |o: f32, n: u32, m: f32| {
         (
             _mm256_set1_ps(o),
@@ -526,23 +623,14 @@ fn locate8_avx2<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize) -
     };
     let mut nonfinite = 0usize;
     let done = len / 8 * 8;
-    for (k, p) in (0..done).step_by(8).zip(pc[..3 * done].chunks_exact(24)) {
-        let (v0, v1, v2, finite) = load(p);
+    let mut p = rows;
+    for k in (0..done).step_by(8) {
+        let (x, y, z, finite) = load(p);
         // The points a few iterations ahead, in case the hardware prefetcher has not got them.
-        let ahead = p.as_ptr().cast::<i8>().wrapping_add(PREFETCH_AHEAD);
-        _mm_prefetch::<_MM_HINT_T0>(ahead);
-        _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64));
-        if size_of::<T>() == 8 {
-            _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(128));
+        let ahead = p.cast::<i8>().wrapping_add(PREFETCH_AHEAD);
+        for line in 0..(8 * S * size_of::<T>()).div_ceil(64) {
+            _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64 * line));
         }
-        let x = _mm256_blend_ps::<0x24>(_mm256_blend_ps::<0x92>(v0, v1), v2);
-        let y = _mm256_blend_ps::<0x49>(_mm256_blend_ps::<0x24>(v0, v1), v2);
-        let z = _mm256_blend_ps::<0x92>(_mm256_blend_ps::<0x49>(v0, v1), v2);
-        let (x, y, z) = (
-            _mm256_permutevar8x32_ps(x, px),
-            _mm256_permutevar8x32_ps(y, py),
-            _mm256_permutevar8x32_ps(z, pz),
-        );
         let (ix, in_x, near_x) = fast(x, ox, wx, mx, mx1);
         let (iy, in_y, near_y) = fast(y, oy, hy, my, my1);
         let bad = match finite {
@@ -573,8 +661,11 @@ fn locate8_avx2<T: Coord>(geo: &Geometry, b: &mut Block, pc: &[T], len: usize) -
         while near != 0 {
             let j = near.trailing_zeros() as usize;
             near &= near - 1;
-            cells[j] = geo.exact_cell(p[3 * j].to_f64(), p[3 * j + 1].to_f64());
+            // SAFETY: point k + j's x and y are valid for reads (the caller's).
+            let (x, y) = unsafe { (*p.add(S * j), *p.add(S * j + 1)) };
+            cells[j] = geo.exact_cell(x.to_f64(), y.to_f64());
         }
+        p = p.wrapping_add(8 * S);
     }
     Head { done, nonfinite }
 }
@@ -1893,9 +1984,9 @@ mod tests {
             for i in 0..a.values().len() {
                 prop_assert_eq!(a.height_evidence(i), b.height_evidence(i));
             }
-            // The first three columns of rows of four (read in place on AVX-512, but for a last
-            // short block), f32 and f64, on every instruction set: the fourth column, NaN, must
-            // never be read.
+            // The first three columns of rows of four (read in place on AVX2 and AVX-512, but
+            // for a last short block), f32 and f64, on every instruction set: the fourth column,
+            // NaN, must never be read.
             let mut four = Array2::<f64>::from_elem((n, 4), f64::NAN);
             four.slice_mut(ndarray::s![.., ..3]).assign(&columns.t());
             let four32 = four.mapv(|v| v as f32);
