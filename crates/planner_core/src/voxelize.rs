@@ -243,10 +243,13 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
     // Contiguous arrays are read in place, and so, on AVX2 and AVX-512, are the first three
     // columns of rows of four (an (N, 4) XYZI array's `[:, :3]`), but for a last short block;
     // other strided views (Fortran order, a step slice) are gathered a block at a time into a
-    // small buffer.
+    // small buffer. (The kernels that read rows of four take f32 and f64 points only.)
     let (p, l) = (points.as_slice(), labels.as_slice());
     #[cfg(target_arch = "x86_64")]
-    let rows4 = matches!(isa, Isa::Avx512 | Isa::Avx2) && p.is_none() && points.strides() == [4, 1];
+    let rows4 = matches!(isa, Isa::Avx512 | Isa::Avx2)
+        && (T::as_f32(&[]).is_some() || T::as_f64(&[]).is_some())
+        && p.is_none()
+        && points.strides() == [4, 1];
     let (mut pbuf, mut lbuf) = (Vec::new(), Vec::new());
     let n = labels.len();
     for start in (0..n).step_by(BLOCK) {
@@ -2109,6 +2112,58 @@ mod tests {
         assert_eq!(g.get(0, 0), Some(OCCUPIED)); // +0.04
         run(&mut g, &[[0.5, 0.5, 0.0]], &[0]);
         assert_eq!(g.get(0, 0), Some(FREE)); // -0.37
+    }
+
+    /// A coordinate type of the caller's own, neither f32 nor f64.
+    #[derive(Clone, Copy)]
+    struct Metres(f32);
+    impl Coord for Metres {
+        fn to_f64(self) -> f64 {
+            self.0 as f64
+        }
+        fn to_f32(self) -> f32 {
+            self.0
+        }
+        fn finite(self) -> bool {
+            self.0.is_finite()
+        }
+    }
+
+    /// Points of another `Coord` type take the plain path on every instruction set, contiguous or
+    /// as the first three columns of rows of four (which the hand-vectorised kernels read for f32
+    /// and f64 only), with the results of f32 points.
+    #[test]
+    fn other_coordinate_types_equal_f32() {
+        let n = 3 * BLOCK + 5;
+        let mut four = Array2::<f32>::from_elem((n, 4), f32::NAN);
+        for k in 0..n {
+            let t = k as f32 * 0.37;
+            four[[k, 0]] = 2.0 + (t * 0.9).sin() * 1.5;
+            four[[k, 1]] = 2.0 + (t * 0.4).cos() * 1.5;
+            four[[k, 2]] = (t * 0.2).sin();
+        }
+        let labels = Array1::from_iter((0..n).map(|k| (k % 5 == 0) as u8));
+        let grid = OccupancyGrid::new(30, 20, 0.2, [0.0, 0.0], UpdateRule::Latest).unwrap();
+        let view = four.slice(ndarray::s![.., ..3]);
+        let ours = view.mapv(Metres);
+        for isa in isas() {
+            let (mut a, mut b, mut c) = (grid.clone(), grid.clone(), grid.clone());
+            let want = voxelize_on(isa, Bucketing::Auto, &mut a, view, labels.view()).unwrap();
+            let got = voxelize_on(isa, Bucketing::Auto, &mut b, ours.view(), labels.view());
+            assert_eq!(got.unwrap(), want, "{isa:?}");
+            let mut rows = Array2::<Metres>::from_elem((n, 4), Metres(f32::NAN));
+            rows.slice_mut(ndarray::s![.., ..3]).assign(&ours);
+            let rows = rows.slice(ndarray::s![.., ..3]);
+            assert_eq!(rows.strides(), [4, 1]);
+            let got = voxelize_on(isa, Bucketing::Auto, &mut c, rows, labels.view());
+            assert_eq!(got.unwrap(), want, "{isa:?}, rows of four");
+            assert_eq!(b.values(), a.values());
+            assert_eq!(c.values(), a.values());
+            for i in 0..a.values().len() {
+                assert_eq!(b.height_evidence(i), a.height_evidence(i));
+                assert_eq!(c.height_evidence(i), a.height_evidence(i));
+            }
+        }
     }
 
     #[test]
