@@ -108,6 +108,13 @@ impl Coord for f32 {
     }
 }
 
+/// Whether `T` is f32 or f64, the types the hand-vectorised kernels read (points of any other
+/// `Coord` take the plain path).
+#[cfg(target_arch = "x86_64")]
+fn hand_vectorised<T: Coord>() -> bool {
+    T::as_f32(&[]).is_some() || T::as_f64(&[]).is_some()
+}
+
 /// A label type: 0 drivable, 1 not drivable; any other value is refused.
 pub trait Label: Copy + Send + Sync {
     /// `Some(true)` for not drivable, `Some(false)` for drivable, `None` for anything else.
@@ -243,11 +250,11 @@ pub(crate) fn voxelize_on<T: Coord, L: Label>(
     // Contiguous arrays are read in place, and so, on AVX2 and AVX-512, are the first three
     // columns of rows of four (an (N, 4) XYZI array's `[:, :3]`), but for a last short block;
     // other strided views (Fortran order, a step slice) are gathered a block at a time into a
-    // small buffer. (The kernels that read rows of four take f32 and f64 points only.)
+    // small buffer.
     let (p, l) = (points.as_slice(), labels.as_slice());
     #[cfg(target_arch = "x86_64")]
     let rows4 = matches!(isa, Isa::Avx512 | Isa::Avx2)
-        && (T::as_f32(&[]).is_some() || T::as_f64(&[]).is_some())
+        && hand_vectorised::<T>()
         && p.is_none()
         && points.strides() == [4, 1];
     let (mut pbuf, mut lbuf) = (Vec::new(), Vec::new());
@@ -485,10 +492,11 @@ unsafe fn locate8_avx2<T: Coord, const S: usize>(
 ) -> Head {
     use std::arch::x86_64::*;
     const { assert!(S == 3 || S == 4) };
-    let f32s = T::as_f32(&[]).is_some();
-    if !f32s && T::as_f64(&[]).is_none() {
+    // f32 or f64 (a Coord of neither is left to `Geometry::locate`).
+    if !hand_vectorised::<T>() {
         return Head::default();
     }
+    let f32s = T::as_f32(&[]).is_some();
     let order = |a: [i32; 8]| _mm256_setr_epi32(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]);
     // Rows of four, four f32 lanes a row: the lanes of x, y and z of points 0, 2, 4, 6, 1, 3, 5,
     // 7 after the transposition below; this puts them back in order.
@@ -730,11 +738,11 @@ unsafe fn locate16_avx512<T: Coord, const S: usize>(
 ) -> Head {
     use std::arch::x86_64::*;
     const { assert!(S == 3 || S == 4) };
-    // f32 or f64 (the slices tell which; a Coord of neither is left to `Geometry::locate`).
-    let f32s = T::as_f32(&[]).is_some();
-    if !f32s && T::as_f64(&[]).is_none() {
+    // f32 or f64 (a Coord of neither is left to `Geometry::locate`).
+    if !hand_vectorised::<T>() {
         return Head::default();
     }
+    let f32s = T::as_f32(&[]).is_some();
     // SAFETY: [i32; 16] and __m512i are both 64 plain bytes; every bit pattern is valid.
     let idx = |a: [i32; 16]| unsafe { std::mem::transmute::<[i32; 16], __m512i>(a) };
     // Rows of three: the lanes of coordinate c of 16 points in the first two registers'
