@@ -19,9 +19,12 @@
 //! at a time.) Then `apply` adds the block to the cells by runs of consecutive points in one cell
 //! (an organised camera cloud is mostly such runs). On AVX-512,
 //! `add_runs_avx512` splits 16 points at a time into their runs in registers (a segmented scan,
-//! no branch per point) and compresses one entry per run into `Runs`, then adds those to their
-//! cells in one tight loop; on AVX2 or plain, groups of `GROUP` (4) points in the current run's
-//! cell are merged in registers, other points go straight to their cells.
+//! no branch per point) and compresses one entry per run into `Runs`, and `commit_runs` then
+//! adds those to their cells in one tight loop; `add_runs_avx2` does the same eight points at a
+//! time, with small tables where AVX2 lacks a per-lane `lzcnt` and a compress. A scattered block
+//! (`scattered`), whose points are runs of one, skips the split (`add_groups_avx2`), and so does
+//! the plain path (`add_runs`): groups of `GROUP` (4) points in the current run's cell are merged
+//! in registers, other points go straight to their cells.
 //!
 //! When the cloud has at least one point per cell, a block whose sampled neighbouring points are
 //! mostly far apart (a scattered cloud, each of whose points would miss the cache) is instead
@@ -181,12 +184,13 @@ pub(crate) enum Isa {
 }
 
 impl Isa {
-    /// Whether `apply` splits runs in registers ([`add_runs_avx512`]) on this instruction set.
+    /// Whether `apply` splits runs in registers ([`add_runs_avx2`], [`add_runs_avx512`]) on this
+    /// instruction set.
     fn splits_runs(self) -> bool {
         match self {
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 => true,
-            _ => false,
+            Isa::Avx2 | Isa::Avx512 => true,
+            Isa::Generic => false,
         }
     }
 
@@ -917,13 +921,13 @@ struct Block {
     near_edge: [u8; BLOCK],
     nonfinite: usize,
     used: usize,
-    /// Runs found by [`add_runs_avx512`], to be added to their cells.
+    /// Runs found by [`add_runs_avx2`] or [`add_runs_avx512`], to be added to their cells.
     #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
     runs: Runs,
 }
 
-/// Runs of points in one cell, found 16 points at a time and added afterwards: at most one a
-/// point, with a vector's worth of room past the block. (Filled on x86_64 with AVX-512 only.)
+/// Runs of points in one cell, found 8 or 16 points at a time and added afterwards: at most one a
+/// point, with a vector's worth of room past the block. (Filled on x86_64 only.)
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Runs {
     /// The cell, whether the run saw an obstacle (bit [`RUN_OBSTACLE`]) and its count less one
@@ -1213,19 +1217,24 @@ impl<'g> Frame<'g> {
         };
         match isa {
             Isa::Generic => add_runs(b, len, commit),
-            // SAFETY: `Isa::detect` found AVX2 on this CPU.
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { add_runs_avx2(b, len, commit) },
             // Scattered points make runs of one, which splitting in registers would not pay for.
-            // SAFETY: `Isa::detect` found AVX-512 on this CPU, and AVX2 with it.
+            // SAFETY: `Isa::detect` found AVX2 on this CPU (AVX-512 CPUs have it too).
             #[cfg(target_arch = "x86_64")]
-            Isa::Avx512 if spread => unsafe { add_runs_avx2(b, len, commit) },
+            Isa::Avx2 | Isa::Avx512 if spread => unsafe { add_groups_avx2(b, len, commit) },
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => {
+                // SAFETY: `Isa::detect` found AVX2 and BMI2 on this CPU.
+                unsafe {
+                    add_runs_avx2(b, len, commit);
+                    commit_runs(&b.runs, evidence, flags);
+                }
+            }
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 => {
-                // SAFETY: as above.
+                // SAFETY: `Isa::detect` found AVX-512 and BMI2 on this CPU.
                 unsafe {
                     add_runs_avx512(b, len, commit);
-                    commit_runs_avx512(&b.runs, evidence, flags);
+                    commit_runs(&b.runs, evidence, flags);
                 }
             }
         }
@@ -1482,11 +1491,11 @@ fn add_rest(
 }
 
 /// [`add_runs`], with eight points at a time checked against the run's cell in an AVX2 register
-/// first: when all eight are in it (about half the groups of a camera cloud), their z go into
-/// the run's eight-lane bounds, reduced only when the run meets another cell.
+/// first: when all eight are in it, their z go into the run's eight-lane bounds, reduced only
+/// when the run meets another cell. (For scattered blocks, whose points are runs of one.)
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn add_runs_avx2(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u32, u8)) {
+fn add_groups_avx2(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u32, u8)) {
     use std::arch::x86_64::*;
     let fresh = || {
         (
@@ -1498,14 +1507,8 @@ fn add_runs_avx2(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u3
     };
     // Folds the lanes into the run: lowest and highest z, whether any label byte was set, count.
     let fold = |run: &mut Run, (lo, hi, ob, n): (__m256, __m256, u64, u32)| {
-        let lo = _mm_min_ps(_mm256_castps256_ps128(lo), _mm256_extractf128_ps::<1>(lo));
-        let hi = _mm_max_ps(_mm256_castps256_ps128(hi), _mm256_extractf128_ps::<1>(hi));
-        let lo = _mm_min_ps(lo, _mm_movehl_ps(lo, lo));
-        let hi = _mm_max_ps(hi, _mm_movehl_ps(hi, hi));
-        let lo = _mm_min_ss(lo, _mm_shuffle_ps::<1>(lo, lo));
-        let hi = _mm_max_ss(hi, _mm_shuffle_ps::<1>(hi, hi));
-        run.z_min = min(run.z_min, _mm_cvtss_f32(lo));
-        run.z_max = max(run.z_max, _mm_cvtss_f32(hi));
+        run.z_min = min(run.z_min, reduce_min8(lo));
+        run.z_max = max(run.z_max, reduce_max8(hi));
         run.obstacle |= (ob != 0) as u8;
         run.count += n;
     };
@@ -1544,9 +1547,208 @@ fn add_runs_avx2(b: &Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u3
     add_rest(run, b, k, len, commit);
 }
 
+/// [`add_runs_avx512`] on AVX2, eight points at a time: eight points all in the current run's
+/// cell go into its eight-lane bounds; any other eight are split into their runs in registers,
+/// each lane's run start read from [`RUN_FIRST`] (AVX2 has no per-lane `lzcnt`), the bounds
+/// from a three-step segmented scan (each step a lane permutation whose index stays put where
+/// the run began less than `d` lanes before), and the last lane of each run compressed into
+/// `b.runs` by the permutation [`RUN_ENDS`] gives (AVX2 has no `vpcompressd`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi2,fma,popcnt")]
+fn add_runs_avx2(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f32, u32, u8)) {
+    use std::arch::x86_64::*;
+    // SAFETY: [i32; 8] and __m256i are both 32 plain bytes; every bit pattern is valid.
+    let ints = |a: [i32; 8]| unsafe { std::mem::transmute::<[i32; 8], __m256i>(a) };
+    let lane = ints(std::array::from_fn(|j| j as i32));
+    // Lane j: the bits of lanes 0..=j.
+    let upto = ints(std::array::from_fn(|j| ((2u32 << j) - 1) as i32));
+    // Lane j: lane j - 1's index (lane 0 its own).
+    let back = ints(std::array::from_fn(|j| j.saturating_sub(1) as i32));
+    let obstacle_bit = _mm256_set1_epi32(RUN_OBSTACLE as i32);
+    let sign = _mm256_set1_epi32(i32::MIN);
+    let (inf, neg_inf) = (
+        _mm256_set1_ps(f32::INFINITY),
+        _mm256_set1_ps(f32::NEG_INFINITY),
+    );
+    // Lane j's byte label (0 or 1) as bit j.
+    let label_bits = |labels: u64| {
+        _mm_movemask_epi8(_mm_slli_epi64::<7>(_mm_cvtsi64_si128(labels as i64))) as u32 & 0xff
+    };
+    // The run carried from one eight to the next: its cell, its lanes' bounds, count, labels.
+    let mut cell = b.cell[0];
+    let mut cells = _mm256_set1_epi32(cell as i32);
+    let (mut lo, mut hi, mut count, mut obstacle) = (inf, neg_inf, 0u32, 0u64);
+    let mut runs = 0usize;
+    let mut k = 0;
+    while k + 8 <= len {
+        // SAFETY: k + 8 <= len <= BLOCK elements of each array, read unaligned.
+        let (c, z, labels) = unsafe {
+            (
+                _mm256_loadu_si256(b.cell.as_ptr().add(k).cast()),
+                _mm256_loadu_ps(b.z.as_ptr().add(k)),
+                b.obstacle.as_ptr().add(k).cast::<u64>().read_unaligned(),
+            )
+        };
+        let same = _mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(c, cells)));
+        if same == 0xff {
+            lo = _mm256_min_ps(lo, z);
+            hi = _mm256_max_ps(hi, z);
+            count += 8;
+            obstacle |= labels;
+            k += 8;
+            continue;
+        }
+        if count > 0 {
+            commit(
+                cell,
+                reduce_min8(lo),
+                reduce_max8(hi),
+                count,
+                (obstacle != 0) as u8,
+            );
+            (lo, hi, count, obstacle) = (inf, neg_inf, 0, 0);
+        }
+        // Lane j starts a run when its cell is not lane j - 1's (lane 0 always does).
+        let repeats = _mm256_cmpeq_epi32(c, _mm256_permutevar8x32_epi32(c, back));
+        let starts = !(_mm256_movemask_ps(_mm256_castsi256_ps(repeats)) as u32) | 1;
+        let row = (starts >> 1) as usize & 0x7f;
+        // SAFETY: 8 bytes of a [u8; 8] entry, read unaligned.
+        let first =
+            unsafe { _mm256_cvtepu8_epi32(_mm_loadl_epi64(RUN_FIRST[row].as_ptr().cast())) };
+        let before = _mm256_sub_epi32(lane, first);
+        let (mut zl, mut zh) = (z, z);
+        macro_rules! step {
+            ($d:literal) => {
+                // Lane j combines with lane j - d where its run began d or more lanes before,
+                // else with itself.
+                let far = _mm256_cmpgt_epi32(before, _mm256_set1_epi32($d - 1));
+                let from = _mm256_sub_epi32(lane, _mm256_and_si256(far, _mm256_set1_epi32($d)));
+                zl = _mm256_min_ps(zl, _mm256_permutevar8x32_ps(zl, from));
+                zh = _mm256_max_ps(zh, _mm256_permutevar8x32_ps(zh, from));
+            };
+        }
+        step!(1);
+        step!(2);
+        step!(4);
+        // A run's labels: lanes first..=j of the label mask.
+        let ob = _mm256_srlv_epi32(
+            _mm256_and_si256(_mm256_set1_epi32(label_bits(labels) as i32), upto),
+            first,
+        );
+        let packed = _mm256_or_si256(c, _mm256_slli_epi32::<{ RUN_COUNT_SHIFT as i32 }>(before));
+        let packed = _mm256_or_si256(
+            packed,
+            _mm256_andnot_si256(_mm256_cmpeq_epi32(ob, _mm256_setzero_si256()), obstacle_bit),
+        );
+        let neg_lo = _mm256_castsi256_ps(_mm256_xor_si256(_mm256_castps_si256(zl), sign));
+        // Lane j ends a run when lane j + 1 starts one (lane 7 always ends).
+        let ends = (starts >> 1) & 0x7f;
+        // SAFETY: as above.
+        let keep = unsafe {
+            _mm256_cvtepu8_epi32(_mm_loadl_epi64(RUN_ENDS[ends as usize].as_ptr().cast()))
+        };
+        let r = &mut b.runs;
+        // SAFETY: runs <= k < BLOCK, and the arrays hold BLOCK + 16 elements: 8 are written
+        // from `runs` on.
+        unsafe {
+            _mm256_storeu_si256(
+                r.packed.as_mut_ptr().add(runs).cast(),
+                _mm256_permutevar8x32_epi32(packed, keep),
+            );
+            _mm256_storeu_ps(
+                r.neg_lo.as_mut_ptr().add(runs),
+                _mm256_permutevar8x32_ps(neg_lo, keep),
+            );
+            _mm256_storeu_ps(
+                r.hi.as_mut_ptr().add(runs),
+                _mm256_permutevar8x32_ps(zh, keep),
+            );
+        }
+        runs += ends.count_ones() as usize + 1;
+        cell = b.cell[k + 7];
+        cells = _mm256_set1_epi32(cell as i32);
+        k += 8;
+    }
+    if count > 0 {
+        commit(
+            cell,
+            reduce_min8(lo),
+            reduce_max8(hi),
+            count,
+            (obstacle != 0) as u8,
+        );
+    }
+    b.runs.len = runs;
+    for k in k..len {
+        commit(b.cell[k], b.z[k], b.z[k], 1, b.obstacle[k]);
+    }
+}
+
+/// The lowest of eight lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn reduce_min8(v: std::arch::x86_64::__m256) -> f32 {
+    use std::arch::x86_64::*;
+    let v = _mm_min_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+    let v = _mm_min_ps(v, _mm_movehl_ps(v, v));
+    _mm_cvtss_f32(_mm_min_ss(v, _mm_shuffle_ps::<1>(v, v)))
+}
+
+/// The highest of eight lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn reduce_max8(v: std::arch::x86_64::__m256) -> f32 {
+    use std::arch::x86_64::*;
+    let v = _mm_max_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+    let v = _mm_max_ps(v, _mm_movehl_ps(v, v));
+    _mm_cvtss_f32(_mm_max_ss(v, _mm_shuffle_ps::<1>(v, v)))
+}
+
+/// For the run starts of eight lanes (bit j + 1 of the index: lane j + 1 starts a run; lane 0
+/// always does), each lane's run start: the highest start at or below it.
+#[cfg(target_arch = "x86_64")]
+static RUN_FIRST: [[u8; 8]; 128] = {
+    let mut table = [[0u8; 8]; 128];
+    let mut row = 0;
+    while row < 128 {
+        let starts = (row << 1) | 1;
+        let (mut j, mut first) = (0, 0);
+        while j < 8 {
+            if starts >> j & 1 == 1 {
+                first = j as u8;
+            }
+            table[row][j] = first;
+            j += 1;
+        }
+        row += 1;
+    }
+    table
+};
+
+/// For the run ends of eight lanes (bit j of the index: lane j ends a run; lane 7 always does),
+/// the lanes that end one, in order (then zeros): the permutation that packs them to the front.
+#[cfg(target_arch = "x86_64")]
+static RUN_ENDS: [[u8; 8]; 128] = {
+    let mut table = [[0u8; 8]; 128];
+    let mut row = 0;
+    while row < 128 {
+        let ends = row | 0x80;
+        let (mut j, mut at) = (0, 0);
+        while j < 8 {
+            if ends >> j & 1 == 1 {
+                table[row][at] = j as u8;
+                at += 1;
+            }
+            j += 1;
+        }
+        row += 1;
+    }
+    table
+};
+
 /// [`add_runs`] on AVX-512, 16 points at a time, with no branch on how the points fall except
 /// one: sixteen points all in the current run's cell go into its sixteen-lane bounds (reduced
-/// when the run meets another cell), as in [`add_runs_avx2`]. Any other sixteen are split into
+/// when the run meets another cell), as in [`add_groups_avx2`]. Any other sixteen are split into
 /// their runs of equal cells in registers: each lane finds its run's first lane (the highest
 /// run start at or below it, by `lzcnt`), the runs' lowest and highest z come from a segmented
 /// scan (four shift-and-combine steps), their obstacle bits from the label mask shifted to the
@@ -1702,11 +1904,12 @@ fn add_evidence(e: &mut CellEvidence, count: u32, neg_lo: f32, hi: f32) {
     (e.neg_z_min, e.z_max) = (max(e.neg_z_min, neg_lo), max(e.z_max, hi));
 }
 
-/// Adds the runs [`add_runs_avx512`] found to their cells, as [`add_to_cell`] does (compiled
-/// with BMI2, for the flags' shift).
+/// Adds the runs [`add_runs_avx2`] or [`add_runs_avx512`] found to their cells, as
+/// [`add_to_cell`] does (compiled for AVX2's instruction set, for BMI2's one-instruction shift
+/// of the flags and VEX encodings beside the vector code).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx2,bmi2,fma,popcnt")]
-fn commit_runs_avx512(r: &Runs, evidence: &mut [CellEvidence], flags: &mut [u8]) {
+#[target_feature(enable = "avx2,bmi2,fma,popcnt")]
+fn commit_runs(r: &Runs, evidence: &mut [CellEvidence], flags: &mut [u8]) {
     let n = r.len;
     let runs = r.packed[..n].iter().zip(&r.neg_lo[..n]).zip(&r.hi[..n]);
     for ((&p, &neg_lo), &hi) in runs {
