@@ -461,6 +461,34 @@ fn fill_and_locate_generic<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc
 #[cfg(target_arch = "x86_64")]
 const PREFETCH_AHEAD: usize = 3072;
 
+/// How many bytes ahead `prefetch_points` also asks for f64 points, into L2 only, so that the
+/// prefetch into L1 finds them there (f64 points are twice the stream, and the L1 prefetches
+/// alone did not keep it up). Measured from Python on the 1M camera cloud (AVX-512, numpy's
+/// arrays on huge pages): contiguous f64 2.20-2.27 -> 2.05-2.15 ms, `xyzi[:, :3]` f64
+/// 2.72-3.10 -> 2.39-2.48 ms; in a Rust harness on 4 KB pages, contiguous f64 was 3-6 % faster
+/// at 8, 16, 32 or 64 KB ahead. f32 points gained nothing from it (1-1.6 % slower in the
+/// harness), so they go without.
+#[cfg(target_arch = "x86_64")]
+const PREFETCH_L2_AHEAD: usize = 16384;
+
+/// Prefetches the points `bytes` from `p` on, [`PREFETCH_AHEAD`] bytes ahead into L1 and, for
+/// f64 points, [`PREFETCH_L2_AHEAD`] bytes ahead into L2 (prefetching never faults, whatever
+/// the address).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "sse")]
+#[inline]
+fn prefetch_points<T>(p: *const T, bytes: usize) {
+    use std::arch::x86_64::*;
+    let near = p.cast::<i8>().wrapping_add(PREFETCH_AHEAD);
+    let far = p.cast::<i8>().wrapping_add(PREFETCH_L2_AHEAD);
+    for line in 0..bytes.div_ceil(64) {
+        _mm_prefetch::<_MM_HINT_T0>(near.wrapping_add(64 * line));
+        if size_of::<T>() == 8 {
+            _mm_prefetch::<_MM_HINT_T2>(far.wrapping_add(64 * line));
+        }
+    }
+}
+
 /// What a hand-vectorised pass did for the first `done` points of a block (near-edge points
 /// re-checked, non-finite ones counted).
 #[derive(Default)]
@@ -642,10 +670,7 @@ unsafe fn locate8_avx2<T: Coord, const S: usize>(
     for k in (0..done).step_by(8) {
         let (x, y, z, finite) = load(p);
         // The points a few iterations ahead, in case the hardware prefetcher has not got them.
-        let ahead = p.cast::<i8>().wrapping_add(PREFETCH_AHEAD);
-        for line in 0..(8 * S * size_of::<T>()).div_ceil(64) {
-            _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64 * line));
-        }
+        prefetch_points(p, 8 * S * size_of::<T>());
         let (ix, in_x, near_x) = fast(x, ox, wx, mx, mx1);
         let (iy, in_y, near_y) = fast(y, oy, hy, my, my1);
         let bad = match finite {
@@ -869,10 +894,7 @@ unsafe fn locate16_avx512<T: Coord, const S: usize>(
     let mut p = rows;
     for k in (0..done).step_by(16) {
         let (x, y, z, finite) = load(p);
-        let ahead = p.cast::<i8>().wrapping_add(PREFETCH_AHEAD);
-        for line in 0..S * size_of::<T>() / 4 {
-            _mm_prefetch::<_MM_HINT_T0>(ahead.wrapping_add(64 * line));
-        }
+        prefetch_points(p, 16 * S * size_of::<T>());
         let (ix, in_x, near_x) = fast(x, ox, wx, mx, mx1);
         let (iy, in_y, near_y) = fast(y, oy, hy, my, my1);
         let e = |v: __m512| _mm512_and_si512(_mm512_castps_si512(v), exponent);
