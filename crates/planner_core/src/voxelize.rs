@@ -462,12 +462,11 @@ fn fill_and_locate_generic<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc
 const PREFETCH_AHEAD: usize = 3072;
 
 /// How many bytes ahead `prefetch_points` also asks for f64 points, into L2 only, so that the
-/// prefetch into L1 finds them there (f64 points are twice the stream, and the L1 prefetches
-/// alone did not keep it up). Measured from Python on the 1M camera cloud (AVX-512, numpy's
-/// arrays on huge pages): contiguous f64 2.20-2.27 -> 2.05-2.15 ms, `xyzi[:, :3]` f64
-/// 2.72-3.10 -> 2.39-2.48 ms; in a Rust harness on 4 KB pages, contiguous f64 was 3-6 % faster
-/// at 8, 16, 32 or 64 KB ahead. f32 points gained nothing from it (1-1.6 % slower in the
-/// harness), so they go without.
+/// prefetch into L1 finds them there (f64 points are twice the stream of f32 ones). Measured
+/// from Python on the 1M camera cloud (AVX-512, numpy's arrays on huge pages): contiguous f64
+/// 2.20-2.27 -> 2.05-2.15 ms, `xyzi[:, :3]` f64 2.72-3.10 -> 2.39-2.48 ms; in a Rust harness on
+/// 4 KB pages, contiguous f64 was 2.5-6 % faster at 8, 16, 32 or 64 KB ahead. f32 points gained
+/// nothing from it (1-1.6 % slower in the harness), so they go without.
 #[cfg(target_arch = "x86_64")]
 const PREFETCH_L2_AHEAD: usize = 16384;
 
