@@ -29,7 +29,8 @@
 //! When the cloud has at least one point per cell, a block whose sampled neighbouring points are
 //! mostly far apart (a scattered cloud, each of whose points would miss the cache) is instead
 //! queued by bucket of `2^BUCKET_SHIFT` cells, dropped points left out (`Scratch`, kept with the
-//! grid, 8 MB at most). A bucket's queue is added in one go (`flush_bucket`), its cells first read
+//! grid, 6 MB at most: a point's cell offset in its bucket and obstacle bit in a u16, its z in an
+//! f32). A bucket's queue is added in one go (`flush_bucket`), its cells first read
 //! in order so that the prefetcher streams them in, when it might overflow and at the end of the
 //! call: its cells stay in cache while its points are added.
 //!
@@ -1129,14 +1130,15 @@ struct Frame<'g> {
     always: bool,
 }
 
-/// Points queued for bucketed adding at most, over all buckets (8 bytes each).
+/// Points queued for bucketed adding at most, over all buckets (6 bytes each).
 const SORT_CAP: usize = 1 << 20;
 /// Points a bucket must have room for, or the grid has too many buckets to bucket at all.
 const BUCKET_MIN_CAP: usize = 4096;
 /// Cells per bucket: 2^BUCKET_SHIFT.
 const BUCKET_SHIFT: u32 = 14;
-/// A queued point's cell, below its obstacle bit (bit 31; cells are fewer than 2^31).
-const CELL_MASK: u32 = 0x7fff_ffff;
+/// A queued point's obstacle bit, above its cell's offset in the bucket.
+const QUEUED_OBSTACLE: u16 = 1 << BUCKET_SHIFT;
+const _: () = assert!(BUCKET_SHIFT < 16);
 /// Cells apart beyond which two neighbouring points are far.
 const FAR: u32 = 4096;
 /// One pair of neighbours in this many is sampled.
@@ -1146,10 +1148,12 @@ const SCATTERED_NUM: usize = 1;
 const SCATTERED_DEN: usize = 2;
 
 /// Scratch for bucketed adding, kept with the grid so that calls reuse it: a queue of `cap`
-/// points per bucket of cells.
+/// points per bucket of cells, each point's cell offset in the bucket and obstacle bit in `q`,
+/// its z in `z`.
 #[derive(Default)]
 pub(crate) struct Scratch {
-    q: Vec<u64>,
+    q: Vec<u16>,
+    z: Vec<f32>,
     fill: Vec<u32>,
     cap: usize,
 }
@@ -1172,11 +1176,13 @@ impl Scratch {
         if self.fill.len() != buckets {
             *self = Scratch::default();
             if self.q.try_reserve_exact(cap * buckets).is_err()
+                || self.z.try_reserve_exact(cap * buckets).is_err()
                 || self.fill.try_reserve_exact(buckets).is_err()
             {
                 return false;
             }
             self.q.resize(cap * buckets, 0);
+            self.z.resize(cap * buckets, 0.0);
             self.fill.resize(buckets, 0);
             self.cap = cap;
         }
@@ -1273,13 +1279,14 @@ impl<'g> Frame<'g> {
         }
         let sentinel = self.geo.sentinel;
         let sc = &mut self.grid.scratch;
-        let (q, fill) = (&mut sc.q[..], &mut sc.fill[..]);
+        let (q, zq, fill) = (&mut sc.q[..], &mut sc.z[..], &mut sc.fill[..]);
         for k in 0..len {
             let c = b.cell[k];
             let bk = (c >> BUCKET_SHIFT) as usize;
             let at = fill[bk] as usize;
             q[bk * cap + at] =
-                (c | (b.obstacle[k] as u32) << 31) as u64 | (b.z[k].to_bits() as u64) << 32;
+                (c as u16 & (QUEUED_OBSTACLE - 1)) | (b.obstacle[k] as u16 * QUEUED_OBSTACLE);
+            zq[bk * cap + at] = b.z[k];
             // A dropped point's entry is overwritten by the next one (no branch).
             fill[bk] = at as u32 + (c != sentinel) as u32;
         }
@@ -1311,10 +1318,10 @@ impl<'g> Frame<'g> {
                 .fold(0u32, |a, e| a ^ e.count);
             std::hint::black_box(touch);
         }
-        for &e in &sc.q[bk * sc.cap..bk * sc.cap + m] {
-            let i = (e as u32 & CELL_MASK) as usize;
-            let (z, obstacle) = (f32::from_bits((e >> 32) as u32), (e as u32 >> 31) as u8);
-            add_to_cell(evidence, flags, i, 1, -z, z, obstacle);
+        let at = bk * sc.cap..bk * sc.cap + m;
+        for (&e, &z) in sc.q[at.clone()].iter().zip(&sc.z[at]) {
+            let i = bk << BUCKET_SHIFT | (e & (QUEUED_OBSTACLE - 1)) as usize;
+            add_to_cell(evidence, flags, i, 1, -z, z, (e >> BUCKET_SHIFT) as u8);
         }
     }
 
