@@ -580,12 +580,7 @@ unsafe fn locate8_avx2<T: Coord, const S: usize>(
                 let m = _mm256_movemask_pd(_mm256_castsi256_pd(_mm256_cmpeq_epi64(e, exponent)));
                 bad | (m as u64) << (4 * i)
             });
-            // A point is bad when any of its three coordinates is (bits S j .. S j + 2).
-            let point_bad = if S == 3 {
-                any_of_three(bad, 8)
-            } else {
-                _pext_u64(bad | bad >> 1 | bad >> 2, 0x1111_1111)
-            };
+            let point_bad = any_of_three::<S>(bad, 8);
             let half = |a: __m256d, b: __m256d| {
                 _mm256_insertf128_ps::<1>(
                     _mm256_castps128_ps256(_mm256_cvtpd_ps(a)),
@@ -710,16 +705,22 @@ unsafe fn locate8_avx2<T: Coord, const S: usize>(
     Head { done, nonfinite }
 }
 
-/// Of `3 * points` bits, one a coordinate of interleaved points (bit 3j + axis), the `points` bits
-/// of the points with any coordinate's bit set: the three are ORed into bit 3j, then bits 0, 3, 6,
-/// ... are gathered.
+/// Of `S * points` bits, one a coordinate of points S values apart (bit Sj + axis; with S = 4
+/// the fourth column's bit is clear), the `points` bits of the points with any of their three
+/// coordinates' bits set: the three are ORed into bit Sj, then bits 0, S, 2S, ... are gathered.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "bmi2")]
 #[inline]
-fn any_of_three(bits: u64, points: u32) -> u64 {
-    debug_assert!(points <= 21);
-    let every_third = 0x9249_2492_4924_9249u64 & ((1u64 << (3 * points)) - 1);
-    std::arch::x86_64::_pext_u64(bits | bits >> 1 | bits >> 2, every_third)
+fn any_of_three<const S: usize>(bits: u64, points: u32) -> u64 {
+    const { assert!(S == 3 || S == 4) };
+    debug_assert!((1..=64 / S as u32).contains(&points));
+    let every = if S == 3 {
+        0x9249_2492_4924_9249u64
+    } else {
+        0x1111_1111_1111_1111u64
+    };
+    let mask = every & (u64::MAX >> (64 - S as u32 * points));
+    std::arch::x86_64::_pext_u64(bits | bits >> 1 | bits >> 2, mask)
 }
 
 /// Where point `j`'s coordinate `c` (0 x, 1 y, 2 z) of 16 interleaved points lies: the lane of
@@ -855,14 +856,7 @@ unsafe fn locate16_avx512<T: Coord, const S: usize>(
                 _mm512_shuffle_f32x4::<0x44>(zlo, zhi),
             )
         };
-        // A point is bad when any of its three coordinates is (bits S j .. S j + 2).
-        let fin = bad.map(|bad| {
-            if S == 3 {
-                !(any_of_three(bad, 16) as u16)
-            } else {
-                !(_pext_u64(bad | bad >> 1 | bad >> 2, 0x1111_1111_1111_1111) as u16)
-            }
-        });
+        let fin = bad.map(|bad| !(any_of_three::<S>(bad, 16) as u16));
         (x, y, z, fin)
     };
     const FLOOR: i32 = _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC;
