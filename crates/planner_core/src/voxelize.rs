@@ -946,23 +946,16 @@ struct Block {
 /// point, with a vector's worth of room past the block. (Filled on x86_64 only.)
 #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 struct Runs {
-    /// The cell, whether the run saw an obstacle (bit [`RUN_OBSTACLE`]) and its count less one
-    /// (from bit [`RUN_COUNT_SHIFT`]).
-    packed: [u32; BLOCK + 16],
+    /// The cell.
+    cell: [u32; BLOCK + 16],
+    /// The count (at most 16) in the low byte, the cell's frame flags (as [`add_to_cell`] sets
+    /// them, shifted to the cell's place in its byte) in the next.
+    meta: [u32; BLOCK + 16],
     /// -lowest z and highest z, as [`CellEvidence`](crate::grid::CellEvidence) keeps them.
     neg_lo: [f32; BLOCK + 16],
     hi: [f32; BLOCK + 16],
     len: usize,
 }
-
-/// A packed run's obstacle bit; the cell is below it (cells are at most 2^26, the sentinel
-/// included).
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-const RUN_OBSTACLE: u32 = 1 << 27;
-/// A packed run's count less one (at most 15) is from this bit on.
-#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
-const RUN_COUNT_SHIFT: u32 = 28;
-const _: () = assert!(crate::grid::MAX_CELLS < RUN_OBSTACLE as usize);
 
 impl Block {
     fn new() -> Box<Self> {
@@ -974,7 +967,8 @@ impl Block {
             nonfinite: 0,
             used: 0,
             runs: Runs {
-                packed: [0; BLOCK + 16],
+                cell: [0; BLOCK + 16],
+                meta: [0; BLOCK + 16],
                 neg_lo: [0.0; BLOCK + 16],
                 hi: [0.0; BLOCK + 16],
                 len: 0,
@@ -1586,8 +1580,12 @@ fn add_runs_avx2(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f32
     let upto = ints(std::array::from_fn(|j| ((2u32 << j) - 1) as i32));
     // Lane j: lane j - 1's index (lane 0 its own).
     let back = ints(std::array::from_fn(|j| j.saturating_sub(1) as i32));
-    let obstacle_bit = _mm256_set1_epi32(RUN_OBSTACLE as i32);
+    let (seen, saw_obstacle) = (
+        _mm256_set1_epi32(SEEN as i32),
+        _mm256_set1_epi32(SAW_OBSTACLE as i32),
+    );
     let sign = _mm256_set1_epi32(i32::MIN);
+    let cell_in_byte = _mm256_set1_epi32(FRAME_CELLS as i32 - 1);
     let (inf, neg_inf) = (
         _mm256_set1_ps(f32::INFINITY),
         _mm256_set1_ps(f32::NEG_INFINITY),
@@ -1657,10 +1655,15 @@ fn add_runs_avx2(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f32
             _mm256_and_si256(_mm256_set1_epi32(label_bits(labels) as i32), upto),
             first,
         );
-        let packed = _mm256_or_si256(c, _mm256_slli_epi32::<{ RUN_COUNT_SHIFT as i32 }>(before));
-        let packed = _mm256_or_si256(
-            packed,
-            _mm256_andnot_si256(_mm256_cmpeq_epi32(ob, _mm256_setzero_si256()), obstacle_bit),
+        // The run's frame flags, shifted to its cell's place in the byte, above its count.
+        let flags = _mm256_or_si256(
+            seen,
+            _mm256_andnot_si256(_mm256_cmpeq_epi32(ob, _mm256_setzero_si256()), saw_obstacle),
+        );
+        let flags = _mm256_sllv_epi32(flags, _mm256_and_si256(c, cell_in_byte));
+        let meta = _mm256_add_epi32(
+            _mm256_or_si256(before, _mm256_slli_epi32::<8>(flags)),
+            _mm256_set1_epi32(1),
         );
         let neg_lo = _mm256_castsi256_ps(_mm256_xor_si256(_mm256_castps_si256(zl), sign));
         // Lane j ends a run when lane j + 1 starts one (lane 7 always ends).
@@ -1674,8 +1677,12 @@ fn add_runs_avx2(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f32
         // from `runs` on.
         unsafe {
             _mm256_storeu_si256(
-                r.packed.as_mut_ptr().add(runs).cast(),
-                _mm256_permutevar8x32_epi32(packed, keep),
+                r.cell.as_mut_ptr().add(runs).cast(),
+                _mm256_permutevar8x32_epi32(c, keep),
+            );
+            _mm256_storeu_si256(
+                r.meta.as_mut_ptr().add(runs).cast(),
+                _mm256_permutevar8x32_epi32(meta, keep),
             );
             _mm256_storeu_ps(
                 r.neg_lo.as_mut_ptr().add(runs),
@@ -1786,8 +1793,12 @@ fn add_runs_avx512(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f
     // Lane j: the bits of lanes 0..=j.
     let upto = ints(std::array::from_fn(|j| ((2u32 << j) - 1) as i32));
     let (all_ones, thirty_one) = (_mm512_set1_epi32(-1), _mm512_set1_epi32(31));
-    let obstacle_bit = _mm512_set1_epi32(RUN_OBSTACLE as i32);
+    let (seen, seen_obstacle) = (
+        _mm512_set1_epi32(SEEN as i32),
+        _mm512_set1_epi32((SEEN | SAW_OBSTACLE) as i32),
+    );
     let sign = _mm512_set1_epi32(i32::MIN);
+    let cell_in_byte = _mm512_set1_epi32(FRAME_CELLS as i32 - 1);
     let (inf, neg_inf) = (
         _mm512_set1_ps(f32::INFINITY),
         _mm512_set1_ps(f32::NEG_INFINITY),
@@ -1857,12 +1868,13 @@ fn add_runs_avx512(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f
         step!(8);
         // A run's labels: lanes first..=j of the label mask.
         let labels = _mm512_srlv_epi32(_mm512_and_si512(_mm512_set1_epi32(ob as i32), upto), first);
-        let packed = _mm512_or_si512(c, _mm512_slli_epi32::<{ RUN_COUNT_SHIFT }>(before));
-        let packed = _mm512_mask_or_epi32(
-            packed,
-            _mm512_test_epi32_mask(labels, labels),
-            packed,
-            obstacle_bit,
+        // The run's frame flags, shifted to its cell's place in the byte, above its count.
+        let flags =
+            _mm512_mask_blend_epi32(_mm512_test_epi32_mask(labels, labels), seen, seen_obstacle);
+        let flags = _mm512_sllv_epi32(flags, _mm512_and_si512(c, cell_in_byte));
+        let meta = _mm512_add_epi32(
+            _mm512_or_si512(before, _mm512_slli_epi32::<8>(flags)),
+            _mm512_set1_epi32(1),
         );
         let neg_lo = _mm512_castsi512_ps(_mm512_xor_si512(_mm512_castps_si512(zl), sign));
         let ends = (starts >> 1) | 0x8000;
@@ -1871,8 +1883,12 @@ fn add_runs_avx512(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f
         // from `runs` on.
         unsafe {
             _mm512_storeu_si512(
-                r.packed.as_mut_ptr().add(runs).cast(),
-                _mm512_maskz_compress_epi32(ends, packed),
+                r.cell.as_mut_ptr().add(runs).cast(),
+                _mm512_maskz_compress_epi32(ends, c),
+            );
+            _mm512_storeu_si512(
+                r.meta.as_mut_ptr().add(runs).cast(),
+                _mm512_maskz_compress_epi32(ends, meta),
             );
             _mm512_storeu_ps(
                 r.neg_lo.as_mut_ptr().add(runs),
@@ -1927,30 +1943,20 @@ fn add_evidence(e: &mut CellEvidence, count: u32, neg_lo: f32, hi: f32) {
 }
 
 /// Adds the runs [`add_runs_avx2`] or [`add_runs_avx512`] found to their cells, as
-/// [`add_to_cell`] does (compiled for AVX2's instruction set, for BMI2's one-instruction shift
-/// of the flags and VEX encodings beside the vector code).
+/// [`add_to_cell`] does. The split has already worked out, in registers, each run's count and
+/// its frame flags' bits in their byte, so a run costs one evidence update and one OR here
+/// (compiled for AVX2's instruction set, for VEX encodings beside the vector code).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,bmi2,fma,popcnt")]
 fn commit_runs(r: &Runs, evidence: &mut [CellEvidence], flags: &mut [u8]) {
     let n = r.len;
-    let runs = r.packed[..n].iter().zip(&r.neg_lo[..n]).zip(&r.hi[..n]);
-    for ((&p, &neg_lo), &hi) in runs {
-        let (i, count) = (
-            (p & (RUN_OBSTACLE - 1)) as usize,
-            (p >> RUN_COUNT_SHIFT) + 1,
-        );
-        add_evidence(&mut evidence[i], count, neg_lo, hi);
-        // `add_to_cell`'s flags, computed from `p` in u32: the shift by a register is then one
-        // instruction (`shlx`), where the u8 shift that `add_to_cell` compiles to is three.
-        // (Measured: 2-3 % of a 1M camera frame.)
-        let bits =
-            (SEEN as u32 | (p & RUN_OBSTACLE) >> OBSTACLE_TO_FLAG) << (p % FRAME_CELLS as u32);
-        flags[i / FRAME_CELLS] |= bits as u8;
+    let runs = r.cell[..n].iter().zip(&r.meta[..n]);
+    for ((&i, &meta), (&neg_lo, &hi)) in runs.zip(r.neg_lo[..n].iter().zip(&r.hi[..n])) {
+        let i = i as usize;
+        add_evidence(&mut evidence[i], meta & 0xff, neg_lo, hi);
+        flags[i / FRAME_CELLS] |= (meta >> 8) as u8;
     }
 }
-/// How far a run's obstacle bit lies above the frame flag's.
-#[cfg(target_arch = "x86_64")]
-const OBSTACLE_TO_FLAG: u32 = RUN_OBSTACLE.trailing_zeros() - SAW_OBSTACLE.trailing_zeros();
 
 /// The smaller of two z values; maps to one SIMD instruction (unlike `f32::min`, whose NaN rule
 /// costs a blend). z is finite for every point that reaches a real cell: only the sentinel ever
