@@ -948,14 +948,18 @@ struct Block {
 struct Runs {
     /// The cell.
     cell: [u32; BLOCK + 16],
-    /// The count (at most 16) in the low byte, the cell's frame flags (as [`add_to_cell`] sets
-    /// them, shifted to the cell's place in its byte) in the next.
+    /// The count (at most 16) below bit [`RUN_FLAGS_SHIFT`], and from it the cell's frame flags
+    /// as [`add_to_cell`] sets them (shifted to the cell's place in its byte).
     meta: [u32; BLOCK + 16],
     /// -lowest z and highest z, as [`CellEvidence`](crate::grid::CellEvidence) keeps them.
     neg_lo: [f32; BLOCK + 16],
     hi: [f32; BLOCK + 16],
     len: usize,
 }
+
+/// Where a run's frame flags begin in its `meta` word, above its count.
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+const RUN_FLAGS_SHIFT: u32 = 8;
 
 impl Block {
     fn new() -> Box<Self> {
@@ -1662,7 +1666,10 @@ fn add_runs_avx2(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f32
         );
         let flags = _mm256_sllv_epi32(flags, _mm256_and_si256(c, cell_in_byte));
         let meta = _mm256_add_epi32(
-            _mm256_or_si256(before, _mm256_slli_epi32::<8>(flags)),
+            _mm256_or_si256(
+                before,
+                _mm256_slli_epi32::<{ RUN_FLAGS_SHIFT as i32 }>(flags),
+            ),
             _mm256_set1_epi32(1),
         );
         let neg_lo = _mm256_castsi256_ps(_mm256_xor_si256(_mm256_castps_si256(zl), sign));
@@ -1793,9 +1800,9 @@ fn add_runs_avx512(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f
     // Lane j: the bits of lanes 0..=j.
     let upto = ints(std::array::from_fn(|j| ((2u32 << j) - 1) as i32));
     let (all_ones, thirty_one) = (_mm512_set1_epi32(-1), _mm512_set1_epi32(31));
-    let (seen, seen_obstacle) = (
+    let (seen, saw_obstacle) = (
         _mm512_set1_epi32(SEEN as i32),
-        _mm512_set1_epi32((SEEN | SAW_OBSTACLE) as i32),
+        _mm512_set1_epi32(SAW_OBSTACLE as i32),
     );
     let sign = _mm512_set1_epi32(i32::MIN);
     let cell_in_byte = _mm512_set1_epi32(FRAME_CELLS as i32 - 1);
@@ -1869,11 +1876,15 @@ fn add_runs_avx512(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f32, f
         // A run's labels: lanes first..=j of the label mask.
         let labels = _mm512_srlv_epi32(_mm512_and_si512(_mm512_set1_epi32(ob as i32), upto), first);
         // The run's frame flags, shifted to its cell's place in the byte, above its count.
-        let flags =
-            _mm512_mask_blend_epi32(_mm512_test_epi32_mask(labels, labels), seen, seen_obstacle);
+        let flags = _mm512_mask_or_epi32(
+            seen,
+            _mm512_test_epi32_mask(labels, labels),
+            seen,
+            saw_obstacle,
+        );
         let flags = _mm512_sllv_epi32(flags, _mm512_and_si512(c, cell_in_byte));
         let meta = _mm512_add_epi32(
-            _mm512_or_si512(before, _mm512_slli_epi32::<8>(flags)),
+            _mm512_or_si512(before, _mm512_slli_epi32::<RUN_FLAGS_SHIFT>(flags)),
             _mm512_set1_epi32(1),
         );
         let neg_lo = _mm512_castsi512_ps(_mm512_xor_si512(_mm512_castps_si512(zl), sign));
@@ -1952,9 +1963,9 @@ fn commit_runs(r: &Runs, evidence: &mut [CellEvidence], flags: &mut [u8]) {
     let n = r.len;
     let runs = r.cell[..n].iter().zip(&r.meta[..n]);
     for ((&i, &meta), (&neg_lo, &hi)) in runs.zip(r.neg_lo[..n].iter().zip(&r.hi[..n])) {
-        let i = i as usize;
-        add_evidence(&mut evidence[i], meta & 0xff, neg_lo, hi);
-        flags[i / FRAME_CELLS] |= (meta >> 8) as u8;
+        let (i, count) = (i as usize, meta & ((1 << RUN_FLAGS_SHIFT) - 1));
+        add_evidence(&mut evidence[i], count, neg_lo, hi);
+        flags[i / FRAME_CELLS] |= (meta >> RUN_FLAGS_SHIFT) as u8;
     }
 }
 
