@@ -403,7 +403,8 @@ fn fill_and_locate_avx2<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc: &
 ///
 /// # Safety
 /// For every point k < `lc.len()`, `rows.add(4 * k + c)` for c < 3 must be valid for reads of
-/// an initialised `T` (the fourth column is never read), and the CPU must have AVX2.
+/// an initialised `T` (the fourth column is never read), and the CPU must have the features it
+/// is compiled for (as `Isa::detect` checks for [`Isa::Avx2`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,bmi2,fma,popcnt")]
 unsafe fn fill_and_locate_rows4_avx2<T: Coord, L: Label>(
@@ -434,7 +435,8 @@ fn fill_and_locate_avx512<T: Coord, L: Label>(geo: &Geometry, b: &mut Block, pc:
 ///
 /// # Safety
 /// For every point k < `lc.len()`, `rows.add(4 * k + c)` for c < 3 must be valid for reads of
-/// an initialised `T` (the fourth column is never read), and the CPU must have AVX-512.
+/// an initialised `T` (the fourth column is never read), and the CPU must have the features it
+/// is compiled for (as `Isa::detect` checks for [`Isa::Avx512`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512cd,avx512dq,avx2,bmi2,fma,popcnt")]
 unsafe fn fill_and_locate_rows4_avx512<T: Coord, L: Label>(
@@ -1242,7 +1244,8 @@ impl<'g> Frame<'g> {
             Isa::Avx2 | Isa::Avx512 if spread => unsafe { add_groups_avx2(b, len, commit) },
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => {
-                // SAFETY: `Isa::detect` found AVX2 and BMI2 on this CPU.
+                // SAFETY: `Isa::detect` found every feature these two are compiled for (AVX2,
+                // BMI2, FMA, POPCNT) on this CPU.
                 unsafe {
                     add_runs_avx2(b, len, commit);
                     commit_runs(&b.runs, evidence, flags);
@@ -1250,7 +1253,8 @@ impl<'g> Frame<'g> {
             }
             #[cfg(target_arch = "x86_64")]
             Isa::Avx512 => {
-                // SAFETY: `Isa::detect` found AVX-512 and BMI2 on this CPU.
+                // SAFETY: `Isa::detect` found every feature these two are compiled for (AVX-512
+                // F, BW, VL, CD and DQ, and AVX2's set) on this CPU.
                 unsafe {
                     add_runs_avx512(b, len, commit);
                     commit_runs(&b.runs, evidence, flags);
