@@ -69,6 +69,7 @@ test: setup browser
 	cargo fmt --all -- --check
 	$(WITH_LIBPYTHON) cargo clippy --workspace --all-targets -- -D warnings
 	$(MAKE) --no-print-directory portable
+	RUSTDOCFLAGS="-D warnings" cargo doc -q --no-deps --workspace
 	$(WITH_LIBPYTHON) cargo test --workspace
 	$(VENV)/bin/ruff check python tests
 	$(PY) -m mypy.stubtest offroad._planner

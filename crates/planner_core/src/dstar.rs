@@ -2,13 +2,13 @@
 //! global planner on the occupancy grid, which repairs its previous search when cells change or
 //! the robot moves instead of searching again from scratch.
 //!
-//! **Graph.** Every grid cell is a vertex with up to 8 moves: straight moves cost
-//! `cell_size`, diagonal moves `sqrt(2) * cell_size`, times the *entry multiplier* of the cell
-//! entered: 1 for a [`FREE`](crate::FREE) cell, `unknown_cost` (>= 1, default 1: the optimistic
-//! assumption) for an [`UNKNOWN`](crate::UNKNOWN) one. [`OCCUPIED`](crate::OCCUPIED) cells
-//! cannot be entered nor left. A diagonal move is allowed only where both cells beside it (the
-//! two sharing an edge with both ends) are not occupied, unless `allow_corner_cutting`. This is
-//! the MovingAI benchmark's rule, so with cell size 1 the costs are its optimal lengths.
+//! **Graph.** Every grid cell is a vertex with up to 8 moves: straight moves cost `cell_size`,
+//! diagonal moves `sqrt(2) * cell_size`, times the *entry multiplier* of the cell entered: 1 for a
+//! [`FREE`](crate::FREE) cell, `unknown_cost` (>= 1, default 1: the optimistic assumption) for an
+//! [`UNKNOWN`] one. [`OCCUPIED`] cells cannot be entered nor left. A diagonal move is allowed only
+//! where both cells beside it (the two sharing an edge with both ends) are not occupied, unless
+//! `allow_corner_cutting`. This is the MovingAI benchmark's rule, so with cell size 1 the costs are
+//! its optimal lengths.
 //!
 //! **Search.** From the goal: `g(s)` and `rhs(s)` estimate the cost from `s` to the goal, the
 //! queue is keyed `[min(g, rhs) + h(start, s) + km, min(g, rhs)]` (compared lexicographically,
@@ -290,7 +290,7 @@ impl DStarLite {
         Ok(())
     }
 
-    /// Re-reads `cells` ((ix, iy), e.g. the changed cells that [`voxelize`](crate::voxelize)
+    /// Re-reads `cells` ((ix, iy), e.g. the changed cells that [`voxelize`](fn@crate::voxelize)
     /// reports) from `grid`, which must be the size of the planner's grid, and updates the
     /// search. Every cell is checked first: on error nothing changes. Returns how many cells
     /// changed class (free, unknown or occupied) in the planner's snapshot.

@@ -3,7 +3,7 @@
 //! Each point lands in cell `floor((p - origin) / cell_size)` (computed in f64 exactly as that
 //! formula reads, so points on a cell edge go to the cell above the edge). A cell that receives a
 //! not-drivable point (label 1) in this call saw an obstacle; a cell that receives only drivable
-//! points (label 0) saw free ground; the grid's [`UpdateRule`](crate::UpdateRule) fuses that
+//! points (label 0) saw free ground; the grid's [`UpdateRule`] fuses that
 //! verdict with the cell's past. Every point also updates the cell's height evidence (lowest and
 //! highest z, count). Points with a non-finite coordinate, or outside the grid, are dropped and
 //! counted. The call validates everything before writing anything: on error the grid is as before.
