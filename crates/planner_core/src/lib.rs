@@ -1,7 +1,8 @@
 //! offroad's planning core, in pure Rust with no Python in it.
 //!
 //! - [`grid`]: the occupancy grid (cell values, per-cell height evidence, metre <-> cell maps).
-//! - [`voxelize`](mod@voxelize): a labelled point cloud into grid updates, reporting the cells that changed.
+//! - [`voxelize`](mod@voxelize): a labelled point cloud into grid updates, reporting the cells
+//!   that changed.
 //! - [`dstar`]: the incremental D* Lite global planner on the grid's cells.
 //!
 //! Conventions (shared with the Python package): metres, map frame x east / y north; cell
