@@ -3,36 +3,36 @@
 //! Each point lands in cell `floor((p - origin) / cell_size)` (computed in f64 exactly as that
 //! formula reads, so points on a cell edge go to the cell above the edge). A cell that receives a
 //! not-drivable point (label 1) in this call saw an obstacle; a cell that receives only drivable
-//! points (label 0) saw free ground; the grid's [`UpdateRule`] fuses that
-//! verdict with the cell's past. Every point also updates the cell's height evidence (lowest and
-//! highest z, count). Points with a non-finite coordinate, or outside the grid, are dropped and
-//! counted. The call validates everything before writing anything: on error the grid is as before.
+//! points (label 0) saw free ground; the grid's [`UpdateRule`] fuses that verdict with the cell's
+//! past. Every point also updates the cell's height evidence (lowest and highest z, count). Points
+//! with a non-finite coordinate, or outside the grid, are dropped and counted. The call validates
+//! everything before writing anything: on error the grid is as before.
 //!
 //! How it is fast: points go through in blocks of `BLOCK` (256). For each block, `locate` finds
 //! every point's cell in f32, vectorised (compiled for AVX-512, AVX2 or plain, picked once per call
-//! by `Isa`; `locate16_avx512` and `locate8_avx2` do the same operations by hand, 16 or 8 points
-//! at a time, prefetching the points ahead, on f32 points or on f64 points converted to f32 in
-//! registers, their finiteness told from the f64 values), and re-checks by exact f64 division
-//! the few points within a proven error margin of a cell edge (`edge_margin`); dropped points go
-//! to a sentinel cell instead of a branch. (On AVX2 and AVX-512, the first three columns of an
-//! (N, 4) array are read in place too, by masked loads; other strided views are gathered a block
-//! at a time.) Then `apply` adds the block to the cells by runs of consecutive points in one cell
-//! (an organised camera cloud is mostly such runs). On AVX-512,
-//! `add_runs_avx512` splits 16 points at a time into their runs in registers (a segmented scan,
-//! no branch per point) and compresses one entry per run into `Runs`, and `commit_runs` then
-//! adds those to their cells in one tight loop; `add_runs_avx2` does the same eight points at a
-//! time, with small tables where AVX2 lacks a per-lane `lzcnt` and a compress. A scattered block
-//! (`scattered`), whose points are runs of one, skips the split (`add_groups_avx2`), and so does
-//! the plain path (`add_runs`): groups of `GROUP` (4) points in the current run's cell are merged
-//! in registers, other points go straight to their cells.
+//! by `Isa`; `locate16_avx512` and `locate8_avx2` do the same operations by hand, 16 or 8 points at
+//! a time, prefetching the points ahead, on f32 points or on f64 points converted to f32 in
+//! registers, their finiteness told from the f64 values), and re-checks by exact f64 division the
+//! few points within a proven error margin of a cell edge (`edge_margin`); dropped points go to a
+//! sentinel cell instead of a branch. (On AVX2 and AVX-512, the first three columns of an (N, 4)
+//! array are read in place too, by masked loads; other strided views are gathered a block at a
+//! time.) Then `apply` adds the block to the cells by runs of consecutive points in one cell (an
+//! organised camera cloud is mostly such runs). On AVX-512, `add_runs_avx512` splits 16 points at a
+//! time into their runs in registers (a segmented scan, no branch per point) and compresses one
+//! entry per run into `Runs`, and `commit_runs` then adds those to their cells in one tight loop;
+//! `add_runs_avx2` does the same eight points at a time, with small tables where AVX2 lacks a
+//! per-lane `lzcnt` and a compress. A scattered block (`scattered`), whose points are runs of one,
+//! skips the split (`add_groups_avx2`), and so does the plain path (`add_runs`): groups of `GROUP`
+//! (4) points in the current run's cell are merged in registers, other points go straight to their
+//! cells.
 //!
 //! When the cloud has at least one point per cell, a block whose sampled neighbouring points are
 //! mostly far apart (a scattered cloud, each of whose points would miss the cache) is instead
 //! queued by bucket of `2^BUCKET_SHIFT` cells, dropped points left out (`Scratch`, kept with the
 //! grid, 6 MB at most: a point's cell offset in its bucket and obstacle bit in a u16, its z in an
-//! f32). A bucket's queue is added in one go (`flush_bucket`), its cells first read
-//! in order so that the prefetcher streams them in, when it might overflow and at the end of the
-//! call: its cells stay in cache while its points are added.
+//! f32). A bucket's queue is added in one go (`flush_bucket`), its cells first read in order so
+//! that the prefetcher streams them in, when it might overflow and at the end of the call: its
+//! cells stay in cache while its points are added.
 //!
 //! The frame's flags are four cells a byte (seen in the low nibble, saw an obstacle in the high),
 //! so that updates of neighbouring cells rarely wait on one another; `finish` skips 32 unseen
