@@ -22,7 +22,7 @@ from offroad.control import (
     split_at_cusps,
 )
 from offroad.planner import HybridAStar, VehicleParams, cluttered_window
-from offroad.sim.vehicle import BicycleParams, VehicleState, step, wrap_angle
+from offroad.vehicle import BicycleParams, VehicleState, step, wrap_angle
 
 P = BicycleParams()
 SPACING = 0.1

@@ -268,7 +268,7 @@ def test_bag_export_and_sim_export_round_trip(tmp_path: Path) -> None:
     recorded = [m.image_to_rgb(msg) for _, msg in read_topic(tmp_path / "sim", ZED_IMAGE)]
     with pytest.raises(ValueError, match="no ground truth"):
         ds.samples()  # exported, not labelled yet
-    from offroad.eval.records import write_mask
+    from offroad.files import write_mask
 
     for p in images:
         write_mask(tmp_path / "ds" / "masks" / f"{p.stem}.png", np.ones((180, 320), bool))

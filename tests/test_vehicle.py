@@ -1,4 +1,4 @@
-"""The simulated vehicle (offroad.sim.vehicle): the kinematic bicycle lands exactly on its
+"""The vehicle model (offroad.vehicle): the kinematic bicycle lands exactly on its
 circle (and on a straight line when the wheels are straight), honours its steering-rate,
 acceleration and speed limits, and rejects bad parameters and commands by name."""
 
@@ -10,7 +10,7 @@ import pytest
 
 from helpers import names
 from offroad.planner import VehicleParams
-from offroad.sim.vehicle import BicycleParams, VehicleState, step, wrap_angle
+from offroad.vehicle import BicycleParams, VehicleState, step, wrap_angle
 
 P = BicycleParams()
 

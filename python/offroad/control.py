@@ -22,7 +22,7 @@ from numbers import Integral, Real
 import numpy as np
 import numpy.typing as npt
 
-from offroad.sim.vehicle import BicycleParams, VehicleState, wrap_angle
+from offroad.vehicle import BicycleParams, VehicleState, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -36,9 +36,9 @@ from offroad.perception.segmenters import Segmenter
 from offroad.perception.tracking import Propagator
 from offroad.planner import VehicleParams
 from offroad.sim.camera import CameraParams, render
-from offroad.sim.vehicle import footprint_at, step
 from offroad.sim.world import Scenario, World
 from offroad.stack import Fault, NavStack, PerceptionFault, Snapshot
+from offroad.vehicle import footprint_at, step
 from offroad.vlm.reasoners import Reasoner
 
 

@@ -41,7 +41,7 @@ from offroad.planner import (
     OccupancyGrid,
     VehicleParams,
 )
-from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points
+from offroad.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points
 from offroad.vlm.ask import ask
 from offroad.vlm.reasoners import Reasoner
 

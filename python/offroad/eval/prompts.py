@@ -34,8 +34,9 @@ from pathlib import Path
 import numpy as np
 
 from offroad.eval.datasets import Dataset, Sample, open_dataset
-from offroad.eval.records import RunLog, markdown_table, write_atomic, write_csv, write_json
+from offroad.eval.records import RunLog, markdown_table
 from offroad.eval.seg import segmenter_for
+from offroad.files import write_atomic, write_csv, write_json
 from offroad.perception.masks import Regions, iou
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import parse_spec

@@ -28,8 +28,9 @@ from typing import Any
 import numpy as np
 
 from offroad.eval.datasets import Dataset, Sample, open_dataset
-from offroad.eval.records import RunLog, markdown_table, write_atomic, write_csv, write_json
-from offroad.eval.records import write_mask as save_mask
+from offroad.eval.records import RunLog, markdown_table
+from offroad.files import write_atomic, write_csv, write_json
+from offroad.files import write_mask as save_mask
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter, make_segmenter, parse_spec
 from offroad.vlm import ask, make_reasoner, prompt_spec

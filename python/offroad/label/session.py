@@ -28,7 +28,7 @@ import numpy as np
 
 from offroad.config import PerceptionConfig
 from offroad.eval.datasets import IMAGE_SUFFIXES, Generic, read_rgb
-from offroad.eval.records import encode_mask, encode_rgb, write_atomic
+from offroad.files import encode_mask, encode_rgb, write_atomic
 from offroad.perception.draw import palette
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter, make_segmenter

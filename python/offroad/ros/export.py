@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from offroad.eval.records import encode_rgb, write_atomic, write_mask
+from offroad.files import encode_rgb, write_atomic, write_mask
 from offroad.ros import messages as m
 from offroad.ros.bag import BagError, BagInputs, BagOutputs, Topics
 from offroad.ros.run import OUTPUTS, Publisher

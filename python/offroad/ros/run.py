@@ -29,8 +29,8 @@ from offroad.config import GridConfig, NavConfig
 from offroad.perception.segmenters import Segmenter
 from offroad.ros import messages as m
 from offroad.ros.bag import BagError, BagInputs, BagOutputs, Topics
-from offroad.sim.vehicle import VehicleState
 from offroad.stack import NavStack, SensorFrame
+from offroad.vehicle import VehicleState
 from offroad.vlm.reasoners import Reasoner
 
 OUTPUTS = {

@@ -1,1 +1,1 @@
-"""The simulator: world, camera and vehicle."""
+"""The simulator: the world and its camera (the vehicle model is `offroad.vehicle`)."""

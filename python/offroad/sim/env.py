@@ -22,8 +22,8 @@ from gymnasium import spaces
 
 from offroad.planner import VehicleParams
 from offroad.sim.camera import CameraParams, Frame, render
-from offroad.sim.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points, step
 from offroad.sim.world import SCENARIOS, build
+from offroad.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points, step
 
 
 class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):

@@ -1,5 +1,6 @@
-"""The simulated vehicle: a kinematic bicycle about the rear axle, with steering-rate,
-acceleration and speed limits, integrated exactly on arcs.
+"""The vehicle model, below both control and the simulator: a kinematic bicycle about the rear
+axle, with steering-rate, acceleration and speed limits, integrated exactly on arcs; its state,
+parameters and footprint, and `wrap_angle`.
 
 A state is the rear axle's pose ``(x, y, heading)`` in the map frame (metres, radians, heading
 counter-clockwise from +x, kept in [-pi, pi)), the signed speed along the heading (negative:
