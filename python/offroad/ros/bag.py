@@ -257,10 +257,11 @@ class BagOutputs:
             raise BagError(f"out: {self.path} exists (remove it or choose another folder)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.types = m.MessageTypes()
-        self.writer = Writer(self.path, version=8, storage_plugin=plugins[storage])
-        self.writer.open()
+        writer = Writer(self.path, version=8, storage_plugin=plugins[storage])
+        writer.open()
+        self.writer: Writer | None = writer
         self.connections = {
-            t: self.writer.add_connection(t, kind, typestore=self.types.typestore)
+            t: writer.add_connection(t, kind, typestore=self.types.typestore)
             for t, kind in topics.items()
         }
         self.written = 0
@@ -272,6 +273,8 @@ class BagOutputs:
         self.close()
 
     def write(self, topic: str, msg: Any, log_time: int) -> None:
+        if self.writer is None:
+            raise BagError(f"out: {self.path} is closed")
         conn = self.connections[topic]
         data = self.types.typestore.serialize_cdr(msg, conn.msgtype)
         self.writer.write(conn, int(log_time), data)

@@ -57,7 +57,7 @@ def main(args: list[str] | None = None) -> None:  # pragma: no cover - needs a R
 
     rclpy.init(args=args)
 
-    class OffroadNode(Node):  # type: ignore[misc]
+    class OffroadNode(Node):
         def __init__(self) -> None:
             super().__init__("offroad")
             p = {
@@ -76,7 +76,10 @@ def main(args: list[str] | None = None) -> None:  # pragma: no cover - needs a R
             get = lambda k: self.get_parameter(k).value  # noqa: E731
             self.segmenter = make_segmenter(get("segmenter"))
             self.reasoner = make_reasoner(get("reasoner"))
-            self.goal = tuple(float(v) for v in get("goal"))
+            goal = [float(v) for v in get("goal")]
+            if len(goal) != 2:
+                raise ValueError(f"goal: expected [x, y] in metres, got {goal!r}")
+            self.goal = (goal[0], goal[1])
             self.mount = camera_transform(get("camera_pose"))
             self.period = 1e9 / float(get("max_rate"))
             self.tolerance = int(float(get("sync_tolerance")) * 1e9)

@@ -110,9 +110,10 @@ def best_union(masks: np.ndarray, drivable: np.ndarray) -> tuple[list[int], floa
     if o.disjoint:
         order = np.argsort(-(o.inside / np.maximum(o.area - o.inside, 1e-9)), kind="stable")
         ci, ca = np.cumsum(o.inside[order]), np.cumsum(o.area[order])
-        n = max(range(k), key=lambda j: o.ratio(ci[j], ca[j]))
-        if o.ratio(ci[n], ca[n]) > best[1]:
-            best = (sorted(int(j) for j in order[: n + 1]), o.ratio(ci[n], ca[n]))
+        n = max(range(k), key=lambda j: o.ratio(float(ci[j]), float(ca[j])))
+        union_iou = o.ratio(float(ci[n]), float(ca[n]))
+        if union_iou > best[1]:
+            best = (sorted(int(j) for j in order[: n + 1]), union_iou)
         return best
     chosen = np.zeros(drivable.shape, bool)
     picked: list[int] = []
