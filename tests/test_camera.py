@@ -1,8 +1,8 @@
 """The simulated roof camera (offroad.sim.camera): the frame's arrays and their agreement (no
 return exactly where the label is SKY), points on their pixels' rays and on the terrain, the
 ground against a brute-force ray march, a rock and a tree placed in front of the camera, the
-ditch seen from 10 m and from close, trail labels, the range noise and its seeding, bad
-input, and the bench command (untimed)."""
+ditch seen from 10 m and from close, trail labels, the range noise and its seeding, a held
+Camera across worlds, bad input, and the bench command (untimed)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from helpers import names
 from offroad.cli import app
-from offroad.sim.camera import CameraParams, CameraPose, Frame, camera_pose, render
+from offroad.sim.camera import Camera, CameraParams, CameraPose, Frame, camera_pose, render
 from offroad.sim.world import (
     DITCH_DEPTH,
     DRIVABLE,
@@ -124,6 +124,9 @@ def test_frame_shapes_and_dtypes(world: World) -> None:
     np.testing.assert_array_equal(f.drivable, np.isin(f.labels, list(DRIVABLE)))
     small = render(world, poses(world)[0], CameraParams(width=100, height=60))
     assert small.rgb.shape == (60, 100, 3) and small.points.shape == (60, 100, 3)
+    for w, h in ((1, 1), (3, 2), (12, 8)):  # tiny frames (the voxelize bench's small clouds)
+        tiny = render(world, poses(world)[0], CameraParams(width=w, height=h))
+        assert tiny.points.shape == (h, w, 3) and (tiny.labels[-1] != Terrain.SKY).all()
     # a frame of open country: ground at the bottom, sky at the top, all classes valid
     assert set(np.unique(f.labels)) <= set(Terrain)
     assert (f.labels[-1] != Terrain.SKY).all()
@@ -370,6 +373,25 @@ def test_range_noise_is_stereo_like(world: World) -> None:
     assert abs(z.mean()) < 0.02 and 0.97 < z.std() < 1.03
 
 
+def test_a_held_camera_renders_each_world_as_a_new_one_does(
+    world: World, ditch_worlds: tuple[World, World]
+) -> None:
+    """A Camera keeps the last world's height field and objects: going from world to world and
+    back, each frame is the one a new Camera (`render`) gives of that world."""
+    ditched, _ = ditch_worlds
+    pose = scenario("ditch", world).start  # the ditch is 25 m ahead
+    params = CameraParams(width=320, height=180)
+    camera = Camera(params)
+    frames = {}
+    for w in (world, ditched, world, make_world(1), ditched):
+        got, want = camera.render(w, pose, rng=5), render(w, pose, params, rng=5)
+        for name in ("rgb", "points", "labels", "depth"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+        frames[id(w)] = got
+    assert len(frames) == 3
+    assert not np.array_equal(frames[id(world)].depth, frames[id(ditched)].depth)
+
+
 # --- bad input -----------------------------------------------------------------------------
 
 
@@ -426,6 +448,9 @@ def test_bad_world_params_or_rng_are_an_error(world: World) -> None:
         with pytest.raises(ValueError) as e:
             render(**call)  # type: ignore[arg-type]
         assert names(e.value, arg)
+    with pytest.raises(ValueError) as e:
+        Camera({"width": 640})  # type: ignore[arg-type]
+    assert names(e.value, "params")
 
 
 # --- the bench command ---------------------------------------------------------------------

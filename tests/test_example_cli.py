@@ -14,8 +14,10 @@ from typer.testing import CliRunner
 from offroad.bench.numpy_baseline import VARIANTS, Geometry
 from offroad.bench.voxelize import Row, bench_cloud, verdicts
 from offroad.cli import app
-from offroad.example import DEFAULT_POSE, camera_cloud, ground_height
+from offroad.example import START_Y, camera_cloud, start_pose
 from offroad.planner import UNKNOWN, OccupancyGrid, voxelize
+from offroad.sim.camera import camera_pose
+from offroad.sim.world import make_world
 
 
 def test_camera_cloud_is_a_seeded_organised_labelled_frame() -> None:
@@ -27,9 +29,9 @@ def test_camera_cloud_is_a_seeded_organised_labelled_frame() -> None:
     assert (nan.any(axis=1) == nan.all(axis=1)).all()  # a pixel has a point or none
     assert 0.05 < nan[:, 0].mean() < 0.6  # sky and beyond 40 m
     assert not nan[-160:, 0].any()  # the bottom row sees the ground
-    assert 0.02 < labels[~nan[:, 0]].mean() < 0.6  # some rocks and trees, mostly ground
-    x0, y0, _ = DEFAULT_POSE
-    eye = np.array([x0, y0, ground_height(np.array(x0), np.array(y0)) + 1.6])
+    # some not drivable (tall grass, bush, rocks, trees), mostly drivable (the trail's borders)
+    assert 0.02 < labels[~nan[:, 0]].mean() < 0.6
+    eye = np.array(camera_pose(make_world(3), start_pose(make_world(3))).position)
     ranges = np.linalg.norm(points[~nan[:, 0]] - eye, axis=1)
     assert ranges.max() < 45.0  # true range <= 40 m, plus range noise (0.8 m sd at 40 m)
     again, again_labels = camera_cloud(seed=3, width=160, height=90)
@@ -42,8 +44,9 @@ def test_camera_cloud_is_a_seeded_organised_labelled_frame() -> None:
 def test_ground_points_lie_on_the_ground() -> None:
     points, labels = camera_cloud(seed=0, width=64, height=36)
     ground = (labels == 0) & ~np.isnan(points[:, 0])
-    p = points[ground].astype(np.float64)
-    assert np.abs(p[:, 2] - ground_height(p[:, 0], p[:, 1])).max() < 0.5  # noise grows with range
+    p = points[ground]
+    height = make_world(0).height_at(p[:, 0], p[:, 1])
+    assert np.abs(p[:, 2] - height).max() < 0.5  # noise grows with range
 
 
 @pytest.mark.parametrize("name", sorted(VARIANTS))
@@ -87,7 +90,8 @@ def test_cli_example_writes_the_png(tmp_path: Path) -> None:
     red = (image[:, :, 2] > 200) & (image[:, :, 0] < 80)
     assert red.any()  # the camera
     ys, xs = np.nonzero(red)
-    assert abs(xs.mean() - DEFAULT_POSE[0] / 0.2) < 8 and abs(ys.mean() - (600 - 40 / 0.2)) < 12
+    x0, y0, _ = start_pose(make_world(1))
+    assert abs(xs.mean() - x0 / 0.2) < 8 and abs(ys.mean() - (600 - y0 / 0.2)) < 12
     assert "D* Lite:" in result.output and "Hybrid A*:" in result.output
     blue = (image[:, :, 0] == 200) & (image[:, :, 1] == 90) & (image[:, :, 2] == 0)
     green = (image[:, :, 1] > 120) & (image[:, :, 0] < 60) & (image[:, :, 2] < 60)
@@ -100,13 +104,12 @@ def test_example_plans_from_the_camera_toward_the_trail(tmp_path: Path) -> None:
 
     r = run_example(tmp_path, seed=0)
     assert r.path is not None and r.local is not None and r.no_path is None
-    np.testing.assert_array_equal(
-        r.path.cells[0], r.grid.world_to_cells(np.array([DEFAULT_POSE[:2]]))[0]
-    )
+    assert r.pose == start_pose(make_world(0)) and r.pose[1] == START_Y
+    np.testing.assert_array_equal(r.path.cells[0], r.grid.world_to_cells(np.array([r.pose[:2]]))[0])
     np.testing.assert_array_equal(r.path.cells[-1], r.grid.world_to_cells(np.array([r.goal]))[0])
-    assert r.goal[1] == DEFAULT_POSE[1] + GOAL_AHEAD
+    assert r.goal[1] == r.pose[1] + GOAL_AHEAD
     t = r.local.trajectory
-    np.testing.assert_allclose(t[0, :3], DEFAULT_POSE)
+    np.testing.assert_allclose(t[0, :3], r.pose)
     assert r.local.length > 5.0 and abs(t[-1, 0] - r.local.goal[0]) <= 0.2
     planner = HybridAStar()
     assert not any(planner.collides(r.grid, row[:3]) for row in t)

@@ -10,7 +10,7 @@ axle, pitched `pitch_deg` down, with no roll: the vehicle is taken as level (its
 pitch or roll with the terrain).
 
 How a frame is rendered (numpy and OpenCV, vectorised: no Python loop over pixels or samples;
-about 35 ms of one core for 640 x 360, see `offroad bench camera`):
+`offroad bench camera` times it):
 
 1. Ground, marched in a level strip (a y-buffer, as "voxel space" renderers do, but exact for
    a pitched camera). A level camera's image columns are vertical planes through the camera; a
@@ -60,24 +60,25 @@ m, on level ground) and its floor only from closer than about W * H / depth (3 m
 0.8 m deep ditch); the renderer matches a brute-force ray march there (tests/test_camera.py).
 
 Height lookups go through cv2.remap (bilinear, float weights in OpenCV 5; where an older
-OpenCV quantises the weights, the numpy path is used instead), which is several times faster
-than numpy's gathers.
+OpenCV quantises the weights, the numpy path is used instead): one pass in C per lookup, where
+numpy's gathers build index and weight arrays first.
 
 Approximations: a pixel's ray is marched in the strip column nearest its azimuth, up to half a
 column (half a pixel) away; ground features narrower than the sample spacing can be missed,
 and a ray that grazes a crest by less than a few millimetres may be taken to pass it (both only
 at silhouettes). The vehicle is level (no pitch or roll with the terrain); objects cast no
-shadows; nothing beyond `max_range` is drawn; range noise is independent per pixel. Per-world
-data (the height field's derivatives, the obstacles' bounding boxes) is cached by the world's
-identity: a world's arrays must not be changed after its first frame.
+shadows; nothing beyond `max_range` is drawn; range noise is independent per pixel.
+
+Use: `Camera(params).render(world, pose)`. A `Camera` keeps what its frames share (the pixels'
+rays and their order in the level strip, the sky, the texture; the last world's height field
+derivatives and obstacle boxes); making them is about a frame's work, so a caller that renders
+many frames holds one Camera. `render(world, pose, params)` is one frame from a new Camera.
 """
 
 from __future__ import annotations
 
-import functools
 import math
 import warnings
-import weakref
 from dataclasses import dataclass
 
 import cv2
@@ -152,7 +153,7 @@ class CameraParams:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name, lo, hi in (("width", 16, 8192), ("height", 16, 8192)):
+        for name, lo, hi in (("width", 1, 8192), ("height", 1, 8192)):
             n = getattr(self, name)
             if not (isinstance(n, int) and not isinstance(n, bool) and lo <= n <= hi):
                 raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {n!r}")
@@ -261,8 +262,10 @@ def _check_pose(world: World, pose: object) -> None:
         raise ValueError(f"pose: expected (x, y) inside the world, got {pose!r}")
 
 
-@functools.lru_cache(maxsize=8)
-def _camera_rays(width: int, height: int, focal: float, pitch_deg: float) -> tuple[np.ndarray, ...]:
+_RayArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _camera_rays(width: int, height: int, focal: float, pitch_deg: float) -> _RayArrays:
     """Per pixel (H, W), for the unit rays of a camera pitched `pitch_deg` down with no roll:
     the component along the camera's right axis, the horizontal component along the heading,
     the vertical component (the map-frame ray is then (sh a + ch b, -ch a + sh b, dz) for
@@ -280,11 +283,11 @@ def _camera_rays(width: int, height: int, focal: float, pitch_deg: float) -> tup
     return out
 
 
-@functools.lru_cache(maxsize=8)
-def _sky(width: int, height: int, focal: float, pitch_deg: float) -> np.ndarray:
-    """The background (H, W, 3) uint8: a sky gradient by the elevation of each row's centre
-    ray (the camera has no roll, so the horizon is a row), hazy at the horizon and deep blue up
-    high; below the horizon, the haze that distant ground fades to."""
+def _sky_planes(width: int, height: int, focal: float, pitch_deg: float) -> list[np.ndarray]:
+    """The background, one contiguous (H, W) uint8 plane per channel (RGB): a sky gradient by
+    the elevation of each row's centre ray (the camera has no roll, so the horizon is a row),
+    hazy at the horizon and deep blue up high; below the horizon, the haze that distant ground
+    fades to."""
     yc = (np.arange(height) + 0.5 - height / 2.0) / focal
     p = math.radians(pitch_deg)
     elevation = np.arctan2(-(yc * math.cos(p)) - math.sin(p), math.cos(p) - yc * math.sin(p))
@@ -292,22 +295,13 @@ def _sky(width: int, height: int, focal: float, pitch_deg: float) -> np.ndarray:
     sky = SKY_HORIZON[None, :] + (SKY_ZENITH - SKY_HORIZON)[None, :] * a[:, None]
     below = np.clip(-elevation / math.radians(1.5), 0.0, 1.0)[:, None]
     sky = sky + (HAZE[None, :] - sky) * below
-    out = np.repeat(np.round(sky).astype(np.uint8)[:, None, :], width, axis=1)
-    out.setflags(write=False)
-    return out
-
-
-@functools.lru_cache(maxsize=8)
-def _sky_planes(width: int, height: int, focal: float, pitch_deg: float) -> list[np.ndarray]:
-    """`_sky`, one contiguous (H, W) plane per channel."""
-    sky = _sky(width, height, focal, pitch_deg)
-    out = [np.ascontiguousarray(sky[..., ch]) for ch in range(3)]
+    rows = np.round(sky).astype(np.uint8)
+    out = [np.repeat(rows[:, ch, None], width, axis=1) for ch in range(3)]
     for a in out:
         a.setflags(write=False)
     return out
 
 
-@functools.lru_cache(maxsize=1)
 def _texture() -> np.ndarray:
     """A periodic fractal noise texture (_TEX x _TEX), the same in every world and run: uint8,
     128 + 32 times a field of zero mean and unit deviation (uint8 keeps lookups in cache)."""
@@ -325,20 +319,21 @@ def _texture() -> np.ndarray:
     return out
 
 
-def _tex_at(x: np.ndarray, y: np.ndarray, metres_per_texel: float) -> np.ndarray:
-    """The texture (zero mean, unit deviation), nearest texel, at map points (x, y) (1-D
-    float32) at the given scale."""
+def _tex_at(
+    texture: np.ndarray, x: np.ndarray, y: np.ndarray, metres_per_texel: float
+) -> np.ndarray:
+    """`texture` (`_texture`'s; zero mean, unit deviation), nearest texel, at map points
+    (x, y) (1-D float32) at the given scale."""
     s = np.float32(1.0 / metres_per_texel)
     n = len(x)
     out = cv2.remap(
-        _texture(), _rows(x * s), _rows(y * s), cv2.INTER_NEAREST, borderMode=cv2.BORDER_WRAP
+        texture, _rows(x * s), _rows(y * s), cv2.INTER_NEAREST, borderMode=cv2.BORDER_WRAP
     )
     noise = np.multiply(out.reshape(-1)[:n], np.float32(1.0 / 32.0), dtype=np.float32)
     noise -= np.float32(4.0)
     return noise
 
 
-@functools.lru_cache(maxsize=1)
 def _remap_is_exact() -> bool:
     """Whether cv2.remap interpolates float32 images with float weights (OpenCV 5 does; older
     versions quantise to 1/32 pixel, which would put points up to ~1 cm off a ditch's wall)."""
@@ -366,7 +361,7 @@ def _rows(a: np.ndarray) -> np.ndarray:
 class _Field:
     """A world's height field, sampled as `World.height_at` does (bilinear between sample
     centres, clamped at the border), with its exact gradient (the bilinear patch's): through
-    cv2.remap (C, several times faster than numpy gathers) when it is exact, else numpy."""
+    cv2.remap (one pass in C) when it is exact, else numpy."""
 
     def __init__(self, world: World) -> None:
         z = np.ascontiguousarray(world.height, np.float32)
@@ -461,24 +456,6 @@ class _Field:
         )
 
 
-# Per world (by identity): its _Field and _Objects. A world's arrays must not change after it
-# is made (World is frozen, its arrays are not).
-_CACHE: dict[int, tuple[weakref.ref, _Field, _Objects]] = {}
-
-
-def _cache(world: World) -> tuple[_Field, _Objects]:
-    hit = _CACHE.get(id(world))
-    if hit is not None and hit[0]() is world:
-        return hit[1], hit[2]
-    field, objects = _Field(world), _Objects(world.obstacles)
-    for key in [k for k, (ref, _, _) in _CACHE.items() if ref() is None]:
-        del _CACHE[key]
-    if len(_CACHE) >= 4:
-        _CACHE.pop(next(iter(_CACHE)))
-    _CACHE[id(world)] = (weakref.ref(world), field, objects)
-    return field, objects
-
-
 def _rng_for(params: CameraParams, pose: CameraPose, rng: object) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
@@ -519,88 +496,124 @@ class _Rays:
         return self.sh * a + self.ch * b, self.sh * b - self.ch * a
 
 
+class Camera:
+    """The roof camera of `params`, ready to render frames of any world: it holds what its
+    frames share (each pixel's ray, the level strip, the sky, the surface texture), and the
+    height field's derivatives and the obstacles' bounding boxes of the last world it rendered
+    (whose arrays must not change while it renders it). Hold one to render many frames."""
+
+    def __init__(self, params: CameraParams | None = None) -> None:
+        params = CameraParams() if params is None else params
+        if not isinstance(params, CameraParams):
+            raise ValueError(f"params: expected CameraParams, got {params!r}")
+        self.params = params
+        w, h, f, pitch = params.width, params.height, params.focal, params.pitch_deg
+        self._rays = _camera_rays(w, h, f, pitch)
+        self._strip = _strip(self._rays, f)
+        self._sky = _sky_planes(w, h, f, pitch)
+        self._texture = _texture()
+        self._world: World | None = None
+        self._field: _Field | None = None
+        self._objects: _Objects | None = None
+
+    def _of(self, world: World) -> tuple[_Field, _Objects]:
+        """`world`'s height field and objects, made when it is not the last world rendered."""
+        if world is not self._world or self._field is None or self._objects is None:
+            self._field, self._objects = _Field(world), _Objects(world.obstacles)
+            self._world = world
+        return self._field, self._objects
+
+    def render(
+        self,
+        world: World,
+        pose: tuple[float, float, float],
+        rng: np.random.Generator | int | None = None,
+    ) -> Frame:
+        """The frame the camera sees from the vehicle's rear-axle `pose` (x, y, heading; map
+        frame, heading CCW from +x). The range noise comes from `rng` (a Generator, used as is,
+        or a seed); by default it is seeded from `params.seed` and the pose, so the same call
+        gives the same frame."""
+        params = self.params
+        cam = camera_pose(world, pose, params)
+        gen = _rng_for(params, cam, rng)
+        w, h = params.width, params.height
+        heading = cam.vehicle[2]
+        a, b, dz, norm = self._rays
+        rays = _Rays(a, b, dz, norm, np.float32(math.cos(heading)), np.float32(math.sin(heading)))
+        o = np.array(cam.position, np.float32)
+        field, objects = self._of(world)
+        depth = np.full((h, w), np.inf, np.float32)
+        obj = np.full((h, w), -1, np.int16)
+
+        g = _ground(field, self._strip, params, cam)
+        flat_d = depth.reshape(-1)
+        flat_d[g.idx] = g.t
+        _objects(objects, params, cam, rays, depth, obj)
+
+        # Returns: ground pixels no object covers, then object pixels; within range.
+        rmax = np.float32(params.max_range)
+        flat_obj = obj.reshape(-1)
+        keep = np.flatnonzero((flat_obj[g.idx] < 0) & (g.t <= rmax))
+        o_idx = np.flatnonzero(flat_obj >= 0)
+        o_idx = o_idx[flat_d[o_idx] <= rmax]
+        ng = len(keep)
+        ret = np.concatenate([g.idx[keep], o_idx])
+        t = np.concatenate([g.t[keep], flat_d[o_idx]])
+        flat_d[:] = np.inf
+        ra, rb = rays.a.reshape(-1)[o_idx], rays.b.reshape(-1)[o_idx]
+        rdx = np.concatenate([g.dx[keep], rays.sh * ra + rays.ch * rb])
+        rdy = np.concatenate([g.dy[keep], rays.sh * rb - rays.ch * ra])
+        rdz = np.concatenate([g.dz[keep], rays.dz.reshape(-1)[o_idx]])
+        px, py, pz = o[0] + t * rdx, o[1] + t * rdy, o[2] + t * rdz
+
+        labels = np.full(h * w, Terrain.SKY, np.uint8)
+        lab = np.empty(len(ret), np.uint8)
+        lab[:ng] = field.classes(px[:ng], py[:ng])
+        nx = np.empty(len(ret), np.float32)
+        ny = np.empty(len(ret), np.float32)
+        nz = np.empty(len(ret), np.float32)
+        nx[:ng], ny[:ng], nz[:ng] = field.normals(px[:ng], py[:ng])
+        ids = flat_obj[o_idx]
+        kind = objects.kinds[ids]
+        lab[ng:] = np.where(kind == _ROCK, Terrain.ROCK, Terrain.TREE)
+        nx[ng:], ny[ng:], nz[ng:] = objects.normals(ids, px[ng:], py[ng:], pz[ng:])
+        labels[ret] = lab
+        trunk = np.zeros(len(ret), bool)
+        trunk[ng:] = kind == _TRUNK
+
+        rgb = _colour(params, self._sky, self._texture, lab, trunk, ret, t, px, py, pz, nx, ny, nz)
+
+        # range noise along the ray (labels and colours are the true surface's)
+        if params.noise_a > 0.0 or params.noise_b > 0.0:
+            sigma = np.float32(params.noise_a) + np.float32(params.noise_b) * t * t
+            t = t + sigma * gen.standard_normal(len(t), dtype=np.float32)
+            np.maximum(t, np.float32(1e-3), out=t)
+            px, py, pz = o[0] + t * rdx, o[1] + t * rdy, o[2] + t * rdz
+        flat_d[ret] = t
+        planes = []
+        for comp in (px, py, pz):
+            plane = np.full((h, w), np.nan, np.float32)
+            plane.reshape(-1)[ret] = comp
+            planes.append(plane)
+        return Frame(
+            rgb=rgb,
+            points=cv2.merge(planes),
+            labels=labels.reshape(h, w),
+            depth=depth,
+            pose=cam,
+            params=params,
+        )
+
+
 def render(
     world: World,
     pose: tuple[float, float, float],
     params: CameraParams | None = None,
     rng: np.random.Generator | int | None = None,
 ) -> Frame:
-    """Render the frame the roof camera sees from the vehicle's rear-axle `pose` (x, y, heading;
-    map frame, heading CCW from +x). The range noise comes from `rng` (a Generator, used as is,
-    or a seed); by default it is seeded from `params.seed` and the pose, so the same call gives
-    the same frame."""
-    params = CameraParams() if params is None else params
-    cam = camera_pose(world, pose, params)
-    gen = _rng_for(params, cam, rng)
-    w, h = params.width, params.height
-    heading = cam.vehicle[2]
-    ra_, rb_, rdz_, norm_ = _camera_rays(w, h, params.focal, params.pitch_deg)
-    rays = _Rays(
-        ra_, rb_, rdz_, norm_, np.float32(math.cos(heading)), np.float32(math.sin(heading))
-    )
-    o = np.array(cam.position, np.float32)
-    field, objects = _cache(world)
-    depth = np.full((h, w), np.inf, np.float32)
-    obj = np.full((h, w), -1, np.int16)
-
-    g = _ground(world, field, params, cam)
-    flat_d = depth.reshape(-1)
-    flat_d[g.idx] = g.t
-    _objects(objects, params, cam, rays, depth, obj)
-
-    # Returns: ground pixels no object covers, then object pixels; within range.
-    rmax = np.float32(params.max_range)
-    flat_obj = obj.reshape(-1)
-    keep = np.flatnonzero((flat_obj[g.idx] < 0) & (g.t <= rmax))
-    o_idx = np.flatnonzero(flat_obj >= 0)
-    o_idx = o_idx[flat_d[o_idx] <= rmax]
-    ng = len(keep)
-    ret = np.concatenate([g.idx[keep], o_idx])
-    t = np.concatenate([g.t[keep], flat_d[o_idx]])
-    flat_d[:] = np.inf
-    ra, rb = rays.a.reshape(-1)[o_idx], rays.b.reshape(-1)[o_idx]
-    rdx = np.concatenate([g.dx[keep], rays.sh * ra + rays.ch * rb])
-    rdy = np.concatenate([g.dy[keep], rays.sh * rb - rays.ch * ra])
-    rdz = np.concatenate([g.dz[keep], rays.dz.reshape(-1)[o_idx]])
-    px, py, pz = o[0] + t * rdx, o[1] + t * rdy, o[2] + t * rdz
-
-    labels = np.full(h * w, Terrain.SKY, np.uint8)
-    lab = np.empty(len(ret), np.uint8)
-    lab[:ng] = field.classes(px[:ng], py[:ng])
-    nx = np.empty(len(ret), np.float32)
-    ny = np.empty(len(ret), np.float32)
-    nz = np.empty(len(ret), np.float32)
-    nx[:ng], ny[:ng], nz[:ng] = field.normals(px[:ng], py[:ng])
-    ids = flat_obj[o_idx]
-    kind = objects.kinds[ids]
-    lab[ng:] = np.where(kind == _ROCK, Terrain.ROCK, Terrain.TREE)
-    nx[ng:], ny[ng:], nz[ng:] = objects.normals(ids, px[ng:], py[ng:], pz[ng:])
-    labels[ret] = lab
-    trunk = np.zeros(len(ret), bool)
-    trunk[ng:] = kind == _TRUNK
-
-    rgb = _colour(params, lab, trunk, ret, t, px, py, pz, nx, ny, nz)
-
-    # range noise along the ray (labels and colours are the true surface's)
-    if params.noise_a > 0.0 or params.noise_b > 0.0:
-        sigma = np.float32(params.noise_a) + np.float32(params.noise_b) * t * t
-        t = t + sigma * gen.standard_normal(len(t), dtype=np.float32)
-        np.maximum(t, np.float32(1e-3), out=t)
-        px, py, pz = o[0] + t * rdx, o[1] + t * rdy, o[2] + t * rdz
-    flat_d[ret] = t
-    planes = []
-    for comp in (px, py, pz):
-        plane = np.full((h, w), np.nan, np.float32)
-        plane.reshape(-1)[ret] = comp
-        planes.append(plane)
-    return Frame(
-        rgb=rgb,
-        points=cv2.merge(planes),
-        labels=labels.reshape(h, w),
-        depth=depth,
-        pose=cam,
-        params=params,
-    )
+    """One frame of the roof camera of `params` (see `Camera.render`), from a new `Camera`: for
+    a single frame; a caller that renders many holds a `Camera`."""
+    return Camera(params).render(world, pose, rng)
 
 
 _BIG = 256.0  # key offset between strip columns (more than twice the largest |depression|)
@@ -628,9 +641,9 @@ class _Strip:
     dz: np.ndarray  # (H * W,) float32
 
 
-@functools.lru_cache(maxsize=8)
-def _strip(width: int, height: int, focal: float, pitch_deg: float) -> _Strip:
-    a, b, dz, _ = _camera_rays(width, height, focal, pitch_deg)
+def _strip(rays: _RayArrays, focal: float) -> _Strip:
+    """The level strip of the camera whose `_camera_rays` are `rays`."""
+    a, b, dz, _ = rays
     a, b, dz = a.reshape(-1), b.reshape(-1), dz.reshape(-1)
     tau = a / b  # b > 0: CameraParams keeps every ray ahead of the vertical
     step = STRIP_STEP / focal
@@ -677,10 +690,9 @@ class _GroundHits:
     dz: np.ndarray
 
 
-def _ground(world: World, field: _Field, params: CameraParams, cam: CameraPose) -> _GroundHits:
+def _ground(field: _Field, strip: _Strip, params: CameraParams, cam: CameraPose) -> _GroundHits:
     """The ground every pixel sees first, if any within range (and a little beyond)."""
     f32 = np.float32
-    strip = _strip(params.width, params.height, params.focal, params.pitch_deg)
     o = cam.position
     ch, sh = math.cos(cam.vehicle[2]), math.sin(cam.vehicle[2])
     # strip columns' horizontal unit directions in the map frame: (F + tau R) / |.|
@@ -1036,6 +1048,8 @@ def _hit_sphere(
 
 def _colour(
     params: CameraParams,
+    sky_planes: list[np.ndarray],
+    texture: np.ndarray,
     lab: np.ndarray,
     trunk: np.ndarray,
     ret: np.ndarray,
@@ -1049,12 +1063,11 @@ def _colour(
 ) -> np.ndarray:
     """The RGB image: the returns (flat pixel indices `ret`, their classes, ranges, points and
     normals) textured, shaded and hazy, over the sky."""
-    w, h = params.width, params.height
     f32 = np.float32
     # texture at the hit point; vertical surfaces (trunks, rock sides) get it by x + z, y - z
     tx, ty = px + f32(0.6) * pz, py - f32(0.6) * pz
-    fine = _tex_at(tx, ty, _FINE)
-    coarse = _tex_at(ty + f32(37.0), tx - f32(11.0), _COARSE)
+    fine = _tex_at(texture, tx, ty, _FINE)
+    coarse = _tex_at(texture, ty + f32(37.0), tx - f32(11.0), _COARSE)
     look = lab.copy()
     # patchy grass: dirt shows through where the coarse noise is low
     look[(lab == Terrain.PATCHY_GRASS) & (coarse + f32(0.35) * fine < f32(-0.35))] = _BARE
@@ -1069,7 +1082,7 @@ def _colour(
     np.maximum(haze, edge, out=haze)
     gain = tex * shade * (f32(1.0) - haze)
     planes = []
-    for ch, sky in enumerate(_sky_planes(w, h, params.focal, params.pitch_deg)):
+    for ch, sky in enumerate(sky_planes):
         plane = sky.copy()
         col = np.take(_BASE[ch], look) * gain
         col += HAZE[ch] * haze

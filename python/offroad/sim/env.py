@@ -21,7 +21,7 @@ import numpy as np
 from gymnasium import spaces
 
 from offroad.planner import VehicleParams
-from offroad.sim.camera import CameraParams, Frame, render
+from offroad.sim.camera import Camera, CameraParams, Frame
 from offroad.sim.world import SCENARIOS, build
 from offroad.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points, step
 
@@ -51,6 +51,7 @@ class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             raise ValueError(f"render_mode: expected None or 'rgb_array', got {render_mode!r}")
         self.scenario_name = scenario
         self.camera = camera or CameraParams()
+        self._camera = Camera(self.camera)
         self.vehicle = vehicle or VehicleParams()
         self.bicycle = BicycleParams.from_vehicle(self.vehicle)
         self.control_steps, self.max_steps = control_steps, max_steps
@@ -102,7 +103,7 @@ class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             self._world_seed = world_seed
         self.state = VehicleState(*self.scen.start, speed=0.0, steer=0.0)
         self.steps = 0
-        self._frame = render(self.world, self.state.pose, self.camera, self.np_random)
+        self._frame = self._camera.render(self.world, self.state.pose, self.np_random)
         return self._obs(), self._info()
 
     def step(
@@ -123,7 +124,7 @@ class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 hit = True
                 break
         self.steps += 1
-        self._frame = render(self.world, self.state.pose, self.camera, self.np_random)
+        self._frame = self._camera.render(self.world, self.state.pose, self.np_random)
         after = self._distance()
         reached = after <= self.goal_tolerance
         reward = float(before - after) + (10.0 if reached else 0.0) - (10.0 if hit else 0.0)

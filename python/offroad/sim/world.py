@@ -277,7 +277,9 @@ def _scatter(
     res: float,
 ) -> Obstacles:
     """Rocks and trees, off the trails (rocks at least 1.5 m from a trail's edge, trees 3 m) and
-    out of the water; more in the bush."""
+    out of the water, at seeded samples. Rocks are boxes sunk 10 cm into the ground with seeded
+    half extents and yaws; trees have a seeded trunk radius (0.15-0.35 m) and height (3-6 m) and
+    crown radius (1.2-2.2 m)."""
     n = len(x)
 
     def place(count: int, clearance: float) -> np.ndarray:
@@ -295,15 +297,7 @@ def _scatter(
             rng.uniform(0.2, 0.6, len(rocks)),
         ]
     )
-    return obstacles(rng, rocks, half, place(420, 3.0))
-
-
-def obstacles(
-    rng: np.random.Generator, rocks: np.ndarray, half: np.ndarray, trees: np.ndarray
-) -> Obstacles:
-    """Rocks (boxes of half extents `half`) standing on the ground points `rocks`, sunk 10 cm
-    and given seeded yaws, and trees on the ground points `trees` with seeded trunk radius
-    (0.15-0.35 m) and height (3-6 m) and crown radius (1.2-2.2 m)."""
+    trees = place(420, 3.0)
     centre = rocks.copy()
     centre[:, 2] += half[:, 2] - 0.1  # sunk 10 cm into the ground
     return Obstacles(
