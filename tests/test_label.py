@@ -358,7 +358,7 @@ def test_the_server_listens_on_loopback_unless_told_otherwise(tmp_path: Path) ->
         assert server.url == f"http://127.0.0.1:{server.port}/" and server.port > 0
     finally:
         server.server_close()
-    params = inspect.signature(cli.label).parameters
+    params = inspect.signature(cli.label.label).parameters
     assert params["host"].default == "127.0.0.1" and params["port"].default == 8765
     with pytest.raises(ValueError, match="^port: expected"):
         make_server(LabelSession(tmp_path), port=70000)

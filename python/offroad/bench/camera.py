@@ -1,7 +1,7 @@
-"""`offroad bench camera`: the simulated roof camera (`offroad.sim.camera.render`) timed per
-frame at 640 x 360 and 1280 x 720, default parameters (range noise on), over a fixed set of
+"""`offroad bench camera`: the simulated roof camera (`offroad.sim.camera.Camera.render`) timed
+per frame at 640 x 360 and 1280 x 720, default parameters (range noise on), over a fixed set of
 poses in the seed-0 world with the ditch (trail A's start, the ditch scenario's start, and
-turned or moved copies of them), against the issue's 50 ms target for 640 x 360 on one core.
+turned or moved copies of them), against the target of 50 ms per 640 x 360 frame on one core.
 Run it pinned (`taskset -c 1 offroad bench camera`); the CPU-time column is what this process
 spent, which differs from the wall time when the core is shared."""
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from rich.table import Table
 
-from offroad.sim.camera import CameraParams, render
+from offroad.sim.camera import Camera, CameraParams
 from offroad.sim.world import make_world, scenario
 
 SIZES = ((640, 360), (1280, 720))
@@ -52,13 +52,13 @@ def run(repeats: int = 5) -> list[Row]:
     where = poses()
     rows = []
     for w, h in SIZES:
-        params = CameraParams(width=w, height=h)
-        render(world, where[0], params)  # warm-up: caches, the per-camera pixel order
+        camera = Camera(CameraParams(width=w, height=h))
+        camera.render(world, where[0])  # warm-up: the world's height field and objects
         ms, cpu, returns = [], [], []
         for _ in range(repeats):
             for pose in where:
                 t, c = time.perf_counter(), time.process_time()
-                frame = render(world, pose, params)
+                frame = camera.render(world, pose)
                 ms.append(1e3 * (time.perf_counter() - t))
                 cpu.append(1e3 * (time.process_time() - c))
                 returns.append(float((frame.depth < float("inf")).mean()))

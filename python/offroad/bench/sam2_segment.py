@@ -18,7 +18,7 @@ import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -92,6 +92,13 @@ def parse_size(text: str) -> tuple[int, int]:
     return int(m.group(1)), int(m.group(2))
 
 
+def frame_size(size: str | None, device: str) -> tuple[int, int]:
+    """The frames' (W, H): `size` ("WxH") if given, else the default for `device`."""
+    if size:
+        return parse_size(size)
+    return GPU_SIZE if device == "cuda" else CPU_SIZE
+
+
 def load_frames(
     n: int, size: tuple[int, int], root: Path | str | None = None
 ) -> tuple[list[np.ndarray], str]:
@@ -122,7 +129,7 @@ def build_model(weights: str, model: str | None = None, device: str = "cpu") -> 
     """The SAM2 image model to time: `weights` a checkpoint file or "random" (torch's
     initialisation, seed 0); `model` the size whose SAM2.1 config to build (default: the size
     the checkpoint's name says, else tiny). Returns it with a `Setup` whose frame size, threads
-    and source are still to be filled in (`dataclasses.replace`)."""
+    and source are still to be filled in (`measure` does)."""
     from offroad.perception.sam2 import (
         _import_sam2,
         build_image_model,
@@ -309,6 +316,28 @@ def run(
         )
         for m, r in results.items()
     ]
+
+
+def measure(
+    model: Any,
+    setup: Setup,
+    size: tuple[int, int],
+    frames: int,
+    threads: int | None = None,
+    batch: int | None = None,
+    reencoded: bool = True,
+) -> tuple[list[Row], Setup]:
+    """`run` on `frames` frames (`load_frames`) resized to `size`, with `threads` torch threads
+    (default: torch's own choice) and every method, or all but re-encoding per point; returns
+    the rows and `setup` (from `build_model`) completed with the size, threads and source."""
+    import torch
+
+    if threads is not None:
+        torch.set_num_threads(threads)
+    images, source = load_frames(frames, size)
+    setup = replace(setup, size=size, threads=torch.get_num_threads(), source=source)
+    methods = [m for m in METHODS if reencoded or m != "per-point-reencoded"]
+    return run(model, images, methods=methods, batch=batch), setup
 
 
 def _count(values: list[int]) -> str:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
 
@@ -128,6 +128,16 @@ def bench_cloud(kind: str, n: int, repeats: int, seed: int = 0, dtype: str = "fl
         numpy_min_ms=min(variants[best]),
         variants_ms={k: float(np.median(v)) for k, v in variants.items()},
     )
+
+
+def run(
+    n: int = TARGET_POINTS,
+    repeats: int = 15,
+    clouds: Sequence[str] = CLOUDS,
+    dtypes: Sequence[str] = DTYPES,
+) -> list[Row]:
+    """`bench_cloud` of every kind in `clouds`, for each dtype of `dtypes` in turn."""
+    return [bench_cloud(k, n, repeats, dtype=d) for d in dtypes for k in clouds]
 
 
 def table(rows: list[Row], repeats: int) -> Table:

@@ -1,0 +1,212 @@
+"""`offroad eval ...`: the evaluations on labelled data (../shared/data by default): the
+segmentation's upper bounds, what a dataset holds, the drivable-area IoU and the prompt study."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from offroad.cli import progress, tables
+from offroad.cli.common import (
+    DatasetOpt,
+    DrivableOpt,
+    FreshOpt,
+    LimitOpt,
+    RayOpt,
+    RootOpt,
+    SegmenterOpt,
+    TaskOpt,
+    WorkersOpt,
+    console,
+    fail,
+    say,
+    user_errors,
+)
+
+app = typer.Typer(
+    help="Evaluations on real data (../shared/data by default).", no_args_is_help=True
+)
+
+
+def dataset_root(dataset: str, root: Path | None) -> str:
+    """The root the evaluation reads: `root`, or the dataset's copy under ../shared/data."""
+    from offroad.eval import datasets
+
+    if root is not None:
+        return str(root.expanduser().resolve())
+    if dataset == "generic":
+        fail("root: the generic dataset needs --root DIR")
+    return str(datasets.default_root() / dataset)
+
+
+def drivable_classes(drivable: str | None) -> list[str] | None:
+    """The --drivable classes as a list (None: the dataset's own)."""
+    return drivable.split(",") if drivable else None
+
+
+@app.command("bounds")
+def eval_bounds(
+    segmenter: SegmenterOpt = "classical",
+    data: Annotated[Path | None, typer.Option(help="Folder with orfd/, rugd/, rellis3d/.")] = None,
+) -> None:
+    """Upper bounds on the drivable-area IoU a perfect reasoner could reach from the
+    segmentation: best single mask, best union of at most 3, best union of any, per dataset."""
+    from offroad.eval import datasets
+    from offroad.eval import segmentation as ev
+    from offroad.perception import make_segmenter
+
+    root = data if data is not None else datasets.default_root()
+    if not root.is_dir():
+        fail(f"no data under {root} (pass --data DIR)")
+    seg = make_segmenter(segmenter)
+    rows = {
+        name: ev.evaluate(seg, load(root / name))
+        for name, load in datasets.SHARED.items()
+        if (root / name).is_dir()
+    }
+    console.print(tables.bounds(seg.name, root, rows))
+
+
+@app.command("data")
+def eval_data(dataset: DatasetOpt, root: RootOpt = None, drivable: DrivableOpt = None) -> None:
+    """What a dataset holds: frames, image sizes and the drivable fraction of its ground
+    truth."""
+    from offroad.eval import datasets
+
+    with user_errors(ValueError):
+        ds = datasets.open_dataset(
+            dataset, dataset_root(dataset, root), drivable_classes(drivable)
+        )
+        m = datasets.summarize(ds)
+    console.print(tables.dataset_summary(dataset, ds.root, m))
+
+
+@app.command("seg")
+def eval_seg(
+    dataset: DatasetOpt,
+    root: RootOpt = None,
+    drivable: DrivableOpt = None,
+    segmenter: SegmenterOpt = "classical",
+    reasoner: Annotated[
+        str,
+        typer.Option(
+            help="'heuristic', 'oracle', 'best-union' (the upper bound: the best union of "
+            "masks), 'openai:MODEL[@BASE_URL]' or a chain 'A,B'."
+        ),
+    ] = "heuristic",
+    prompt: Annotated[str, typer.Option(help="DESIGN-KIND-FORMAT.")] = "specific-mnp-collage",
+    task: TaskOpt = "drivable area",
+    best_of: Annotated[
+        int, typer.Option(min=1, help="Ask N times per image and keep the best (best-of-N).")
+    ] = 1,
+    save_masks: Annotated[
+        Path | None, typer.Option(help="Folder for the predicted masks (NAME.png).")
+    ] = None,
+    out: Annotated[Path | None, typer.Option(help="[default: out/eval-seg/DATASET]")] = None,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
+    fresh: FreshOpt = False,
+    limit: LimitOpt = None,
+) -> None:
+    """The drivable-area IoU of segmenter + prompt + reasoner on a labelled dataset: per image
+    and summed (ORFD's convention), with the time of each stage; resumable."""
+    from offroad.eval import seg as ev
+
+    settings = ev.SegSettings(
+        dataset,
+        dataset_root(dataset, root),
+        drivable_classes(drivable),
+        segmenter,
+        reasoner,
+        prompt,
+        task,
+        best_of,
+    )
+    folder = out or Path("out/eval-seg") / dataset
+    with (
+        user_errors(ValueError, TypeError, ImportError, prefix="error: "),
+        progress.images(f"eval seg {dataset}") as bar,
+    ):
+        report = ev.evaluate(
+            settings,
+            folder,
+            workers=workers,
+            ray=ray,
+            fresh=fresh,
+            save_masks=save_masks,
+            limit=limit,
+            on_start=bar.on_start,
+            on_row=bar.on_row,
+        )
+    console.print(tables.seg_summary(dataset, reasoner, report.summary))
+    say(
+        f"wrote {folder / 'seg.md'}, {folder / 'seg.json'}, {folder / 'seg.csv'}"
+        + (f"; masks in {save_masks}" if save_masks else "")
+    )
+
+
+@app.command("prompts")
+def eval_prompts(
+    dataset: DatasetOpt,
+    root: RootOpt = None,
+    drivable: DrivableOpt = None,
+    reasoner: Annotated[
+        list[str] | None,
+        typer.Option(help="A model to study (repeatable): a reasoner spec [default: heuristic]."),
+    ] = None,
+    repeats: Annotated[int, typer.Option(min=1, help="Times each image is asked.")] = 5,
+    segmenter: SegmenterOpt = "classical",
+    majority: Annotated[
+        float, typer.Option(min=0.0, max=1.0, help="Share of a mask that makes it drivable.")
+    ] = 0.5,
+    coverage: Annotated[
+        float,
+        typer.Option(min=0.0, max=1.0, help="Share of the drivable truth that is enough space."),
+    ] = 0.5,
+    task: TaskOpt = "drivable area",
+    out: Annotated[Path | None, typer.Option(help="[default: out/eval-prompts/DATASET]")] = None,
+    workers: WorkersOpt = 1,
+    ray: RayOpt = None,
+    fresh: FreshOpt = False,
+    limit: LimitOpt = None,
+) -> None:
+    """The paper's prompt study: each model on the twelve prompt combinations (format x
+    SNP/MNP x design), repeated, scored by the paper's rule; then each model's mIoU and
+    inference time at its best combination."""
+    from offroad.eval import prompts as ev
+
+    settings = ev.StudySettings(
+        dataset,
+        dataset_root(dataset, root),
+        drivable_classes(drivable),
+        segmenter,
+        reasoner or ["heuristic"],
+        repeats,
+        majority,
+        coverage,
+        task,
+    )
+    folder = out or Path("out/eval-prompts") / dataset
+    with (
+        user_errors(ValueError, TypeError, ImportError, prefix="error: "),
+        progress.images(f"eval prompts {dataset}") as bar,
+    ):
+        report = ev.evaluate(
+            settings,
+            folder,
+            workers=workers,
+            ray=ray,
+            fresh=fresh,
+            limit=limit,
+            on_start=bar.on_start,
+            on_row=bar.on_row,
+        )
+    console.print(
+        tables.text_table(
+            f"prompt study: {dataset}, total score / images", *ev.score_table(report)
+        )
+    )
+    console.print(tables.text_table("each model at its best prompt", *ev.best_table(report)))
+    say(f"wrote {folder / 'prompts.md'}, {folder / 'prompts.json'}, {folder / 'prompts.csv'}")
