@@ -1,4 +1,4 @@
-"""ROS 2 interop through `rosbags` (issue 9): message conversions both ways, a simulated run
+"""ROS 2 interop through `rosbags`: message conversions both ways, a simulated run
 recorded as a bag (sqlite3 and mcap) and `bag run` over it reproducing the loop's grids and
 global paths tick by tick, clouds in a camera frame, `bag export` and `sim export` through the
 generic dataset loader, and every malformed-bag case with its clear error."""

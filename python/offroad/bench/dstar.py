@@ -34,7 +34,7 @@ BLOCK_AT = 50  # (b): the path cell the block is centred on
 BLOCK_M = 5.0  # (b): the block's side in metres
 MOVE = 10  # (c): cells along the path
 
-# The issue's targets, on one thread of this machine.
+# The project's targets for D* Lite on the 600 x 600 grid, on one thread.
 TARGET_INITIAL_MS = 15.0
 TARGET_REPLAN_A_MS = 2.0
 TARGET_RATIO_A = 10.0
@@ -252,7 +252,7 @@ def table(r: Report) -> Table:
 
 
 def verdicts(r: Report) -> list[str]:
-    """Each of the issue's targets, met or not (they are stated for the 600 x 600 grid)."""
+    """Each of the targets above, met or not (they are stated for the 600 x 600 grid)."""
     a = r.cases[0]
     lines = [
         f"initial plan median {r.initial.median:.2f} ms <= {TARGET_INITIAL_MS:g} ms",

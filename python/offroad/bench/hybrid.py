@@ -4,7 +4,7 @@ Scenario `seed` (0 to 99 by default) is `offroad.planner.cluttered_window(seed)`
 rocks and trees of mixed sizes, and a query from the west edge to the east edge known to be
 feasible (a witness curve was cleared through the clutter). Each query is timed `repeats`
 times with the default vehicle and options and its best time kept; the report gives the success
-rate, the median and 95th-percentile time, and expansions per second, against the issue's
+rate, the median and 95th-percentile time, and expansions per second, against the project's
 targets (the same suite that `cargo bench --bench hybrid` times).
 """
 
@@ -22,7 +22,7 @@ from offroad.planner import HybridAStar, NoPathError, cluttered_window
 
 SUITE = 100
 
-# The issue's targets, on one thread of this machine.
+# The project's targets for Hybrid A* on the suite, on one thread.
 TARGET_SUCCESS = 0.98
 TARGET_MEDIAN_MS = 20.0
 TARGET_P95_MS = 100.0
@@ -115,7 +115,7 @@ def table(r: Report) -> Table:
 
 
 def verdicts(r: Report) -> list[str]:
-    """Each of the issue's targets, met or not."""
+    """Each of the targets above, met or not."""
     checks = [
         (
             f"success {100 * r.success:.0f}% >= {100 * TARGET_SUCCESS:.0f}%",

@@ -40,7 +40,7 @@ METHODS: dict[str, str] = {
 MODEL_SIZES = ("tiny", "small", "base_plus", "large")
 CPU_SIZE = (512, 288)  # default frame size on the CPU (W, H)
 GPU_SIZE = (1280, 720)  # default on a GPU: ORFD's own size, the paper's
-# The paper's table (as the issue quotes it): seconds per frame, 64 points, IoU 0.5, area 10000.
+# The paper's segmentation timings: seconds per frame, 64 points, IoU 0.5, area 10000.
 PAPER_SECONDS = {"amg": 13.0, "point prompting": 3.5}
 # SAM2AutomaticMaskGenerator's settings besides the grid and the area (see `amg_settings`).
 AMG_PRED_IOU = 0.5  # the paper's "IoU 0.5": the only IoU the generator filters masks by

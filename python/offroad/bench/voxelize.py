@@ -19,8 +19,8 @@ from offroad.planner import UNKNOWN, VoxelizeReport, voxelize
 
 CLOUDS = ("camera", "uniform")
 DTYPES = ("float32", "float64")
-# The targets for 1M points on one thread: at most this long, and this many times faster
-# than the fastest numpy baseline.
+# The project's targets for 1M points on one thread: at most this long, and this many times
+# faster than the fastest numpy baseline.
 TARGET_POINTS = 1_000_000
 TARGET_MS = 2.0
 TARGET_RATIO = 8.0
