@@ -8,11 +8,13 @@ The errors printed (run with -s) are what the bounds were chosen from."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from helpers import names
+from offroad.config import ControlConfig
 from offroad.control import (
     PID,
     FollowInfo,
@@ -25,7 +27,13 @@ from offroad.planner import HybridAStar, VehicleParams, cluttered_window
 from offroad.vehicle import BicycleParams, VehicleState, step, wrap_angle
 
 P = BicycleParams()
+CONTROL = ControlConfig()  # the path follower as the closed loop runs it
 SPACING = 0.1
+
+
+def stanley(**changes: float) -> Stanley:
+    """Stanley for the vehicle `P` with the follower's settings, but for `changes`."""
+    return Stanley.from_config(P, replace(CONTROL, **changes))
 
 
 def advance(pose: tuple[float, float, float], k: float, s: float) -> tuple[float, float, float]:
@@ -69,7 +77,7 @@ def stanley_drive(path, state: VehicleState, speed: float, steps: int, stanley=N
     """Drive `steps` steps at constant `speed` steered by Stanley; returns the front (guide)
     errors Stanley reported, the rear axle's distance from `path` after each step, and the
     last state."""
-    st = stanley or Stanley(max_steer=P.max_steer, wheelbase=P.wheelbase)
+    st = stanley or Stanley.from_config(P, CONTROL)
     st.set_path(path)
     errors, rear = [], []
     for _ in range(steps):
@@ -83,7 +91,7 @@ def stanley_drive(path, state: VehicleState, speed: float, steps: int, stanley=N
 def follow(traj, state: VehicleState | None = None, max_steps: int = 4000, **options):
     """Drive `traj` with a PathFollower until it is done (or `max_steps`); returns the
     follower, the states (the first one included) and the infos."""
-    f = PathFollower(P, **options)
+    f = PathFollower(P, replace(CONTROL, **options))
     f.set_path(traj)
     state = state or VehicleState(*traj[0, :3])
     states, infos = [state], []
@@ -156,7 +164,7 @@ def test_stanley_in_reverse() -> None:
     """Backing along a straight line from 0.5 m off, and along a reverse S (8 m, then 6 m the
     other way): the rear axle is the guide point."""
     line = arcs((0.0, 0.0, 0.0), [(0.0, -40.0)])
-    st = Stanley()
+    st = stanley()
     e, rear, s = stanley_drive(line, VehicleState(0.0, 0.5, 0.0, speed=-1.5), -1.5, 500, st)
     assert st.direction == -1.0
     settled = int(np.flatnonzero(np.abs(e) >= 0.05)[-1]) + 1
@@ -199,7 +207,7 @@ def hairpin() -> tuple[np.ndarray, int]:
 
 def test_stanley_does_not_jump_to_the_other_leg() -> None:
     path, leg = hairpin()
-    st = Stanley()
+    st = stanley()
     st.set_path(path)
     state = VehicleState(10.0, 0.6, 0.0)  # nearer the return leg than its own
     front = state.front_axle(st.wheelbase)
@@ -238,7 +246,7 @@ def test_search_is_windowed_and_follows_progress_over_repeated_laps() -> None:
     """Ten laps of one circle: every lap's rows lie on the others', so only progress tells
     them apart; each call examines at most window + behind + 1 segments of the 5000."""
     laps = arcs((0.0, 0.0, 0.0), [(1 / 8, 10 * 2 * math.pi * 8)])
-    st = Stanley(window=40, behind=5)
+    st = stanley(window=40, behind=5)
     st.set_path(laps)
     state, speed, searched, driven = VehicleState(0.0, 0.0, 0.0, speed=3.0), 3.0, [], 0.0
     for _ in range(int(3.5 * 2 * math.pi * 8 / speed / P.dt)):
@@ -257,7 +265,7 @@ def test_search_is_windowed_and_follows_progress_over_repeated_laps() -> None:
 
 def test_window_moves_on_when_the_vehicle_is_ahead_of_it() -> None:
     line = arcs((0.0, 0.0, 0.0), [(0.0, 100.0)])
-    st = Stanley(window=10)
+    st = stanley(window=10)
     st.set_path(line)
     out = st.steer(VehicleState(30.0, 0.2, 0.0))
     assert abs(out.index - 300) <= 1 and out.searched > 10  # it went on past several windows
@@ -338,7 +346,7 @@ def test_follower_info_and_done_latches() -> None:
 
 def test_follower_waits_for_the_wheels_before_moving_off() -> None:
     traj = arcs((0.0, 0.0, 0.0), [(1 / 5, 8.0)])
-    f = PathFollower(P)
+    f = PathFollower(P, CONTROL)
     f.set_path(traj)
     state = VehicleState(0.0, 0.0, 0.0)  # wheels straight, the path at nearly full lock
     steer, accel, info = f.command(state)
@@ -432,12 +440,12 @@ def test_speed_profile_limits() -> None:
     assert (v[220:290] <= math.sqrt(1.5 * 8) + 1e-6).all()  # on the arc
     assert v[250] == pytest.approx(math.sqrt(1.5 * 8), rel=1e-5)  # chords: a little less
     assert (v[:-1] ** 2 - v[1:] ** 2 <= 2 * 1.0 * ds + 1e-9).all()  # feasible braking
-    assert speed_profile(path, 5.0, end_speed=1.0)[-1] == 1.0
+    assert speed_profile(path, 5.0, 1.5, 1.0, end_speed=1.0)[-1] == 1.0
 
 
 def test_speed_profile_in_reverse_and_at_cusps() -> None:
     traj = arcs((0.0, 0.0, 0.0), [(0.0, 10.0), (0.0, -10.0), (0.0, 10.0)])
-    v = speed_profile(traj, 4.0, max_reverse_speed=1.5)
+    v = speed_profile(traj, 4.0, 1.5, 1.0, max_reverse_speed=1.5)
     assert v[100] == 0.0 and v[200] == 0.0 and v[-1] == 0.0
     assert (v[1:100] > 0).all() and (v[101:200] < 0).all() and (v[201:-1] > 0).all()
     assert v[101:200].min() == -1.5 and v.max() == 4.0
@@ -446,10 +454,17 @@ def test_speed_profile_in_reverse_and_at_cusps() -> None:
 
 def test_speed_profile_slows_for_steering_changes() -> None:
     path = arcs((0.0, 0.0, 0.0), [(0.0, 10.0), (1 / 4.2, 3.0), (-1 / 4.2, 3.0), (0.0, 10.0)])
-    fast = speed_profile(path, 5.0, max_lateral_accel=10.0)
-    slow = speed_profile(path, 5.0, max_lateral_accel=10.0, max_steer_rate=1.0)
+    fast = speed_profile(path, 5.0, max_lateral_accel=10.0, goal_decel=1.0)
+    slow = speed_profile(
+        path, 5.0, max_lateral_accel=10.0, goal_decel=1.0, max_steer_rate=1.0, steer_window=0.3
+    )
     assert (slow <= fast + 1e-12).all()
     assert slow[130] < 0.5 * fast[130]  # at the lock-to-lock swing
+    # The steering angle is the planner's vehicle's unless the wheelbase is given.
+    steering = {"max_steer_rate": 1.0, "steer_window": 0.3}
+    same = speed_profile(path, 5.0, 10.0, 1.0, wheelbase=VehicleParams().wheelbase, **steering)
+    longer = speed_profile(path, 5.0, 10.0, 1.0, wheelbase=3.0, **steering)
+    assert np.array_equal(slow, same) and not np.array_equal(slow, longer)
 
 
 def test_split_at_cusps() -> None:
@@ -478,34 +493,34 @@ BAD_PATHS = [
 @pytest.mark.parametrize("bad", BAD_PATHS)
 def test_bad_paths_name_the_argument(bad) -> None:
     with pytest.raises(ValueError) as e:
-        Stanley().set_path(bad)
+        stanley().set_path(bad)
     assert names(e.value, "path")
     with pytest.raises(ValueError) as e:
-        PathFollower().set_path(bad)
+        PathFollower(P, CONTROL).set_path(bad)
     assert names(e.value, "trajectory")
     with pytest.raises(ValueError) as e:
-        speed_profile(bad, 3.0)
+        speed_profile(bad, 3.0, 1.5, 1.0)
     assert names(e.value, "path_xy_heading")
 
 
 def test_stanley_needs_one_direction() -> None:
     traj = arcs((0.0, 0.0, 0.0), [(0.0, 1.0), (0.0, -1.0)])
     with pytest.raises(ValueError) as e:
-        Stanley().set_path(traj)
+        stanley().set_path(traj)
     assert names(e.value, "path") and "split_at_cusps" in str(e.value)
     with pytest.raises(ValueError) as e:
-        Stanley().set_path(traj[:10], direction=-1.0)
+        stanley().set_path(traj[:10], direction=-1.0)
     assert names(e.value, "direction")
     with pytest.raises(ValueError) as e:
-        Stanley().set_path(traj[:10, :3], direction=0.0)
+        stanley().set_path(traj[:10, :3], direction=0.0)
     assert names(e.value, "direction")
     with pytest.raises(ValueError) as e:
-        Stanley().set_path(traj[:10], start=9)
+        stanley().set_path(traj[:10], start=9)
     assert names(e.value, "start")
     with pytest.raises(RuntimeError):
-        Stanley().steer(VehicleState(0.0, 0.0, 0.0))
+        stanley().steer(VehicleState(0.0, 0.0, 0.0))
     with pytest.raises(RuntimeError):
-        PathFollower().command(VehicleState(0.0, 0.0, 0.0))
+        PathFollower(P, CONTROL).command(VehicleState(0.0, 0.0, 0.0))
 
 
 @pytest.mark.parametrize(
@@ -522,8 +537,9 @@ def test_stanley_needs_one_direction() -> None:
     ],
 )
 def test_bad_stanley_options_name_the_argument(kwargs, arg: str) -> None:
+    good = {"k": 1.0, "softening": 1.0, "max_steer": 0.5, "wheelbase": 2.1, "window": 40}
     with pytest.raises(ValueError) as e:
-        Stanley(**kwargs)
+        Stanley(**(good | {"behind": 5} | kwargs))
     assert names(e.value, arg)
 
 
@@ -568,13 +584,16 @@ def test_bad_pid_updates_name_the_argument(call, arg: str) -> None:
         ({"end_speed": -0.5}, "end_speed"),
         ({"max_reverse_speed": 0.0}, "max_reverse_speed"),
         ({"max_steer_rate": 0.0}, "max_steer_rate"),
+        ({"max_steer_rate": 1.0}, "steer_window"),  # needed with a steering rate
+        ({"steer_window": 0.0}, "steer_window"),
         ({"wheelbase": -2.0}, "wheelbase"),
     ],
 )
 def test_bad_profile_options_name_the_argument(kwargs, arg: str) -> None:
     path = arcs((0.0, 0.0, 0.0), [(0.0, 2.0)])
+    good = {"max_speed": 3.0, "max_lateral_accel": 1.5, "goal_decel": 1.0}
     with pytest.raises(ValueError) as e:
-        speed_profile(path, **{"max_speed": 3.0, **kwargs})
+        speed_profile(path, **(good | kwargs))
     assert names(e.value, arg)
 
 
@@ -586,10 +605,28 @@ def test_bad_profile_options_name_the_argument(kwargs, arg: str) -> None:
         ({"stop_speed": math.nan}, "stop_speed"),
         ({"creep_speed": 0.0}, "creep_speed"),
         ({"steer_tolerance": -0.1}, "steer_tolerance"),
+        ({"feedforward_lead": 0.0}, "feedforward_lead"),
         ({"window": 0}, "window"),
     ],
 )
 def test_bad_follower_options_name_the_argument(kwargs, arg: str) -> None:
+    limits = {k: kwargs.pop(k) for k in ("max_speed",) if k in kwargs}
     with pytest.raises(ValueError) as e:
-        PathFollower(P, **kwargs)
+        PathFollower(P, replace(CONTROL, **kwargs), **limits)
     assert names(e.value, arg)
+
+
+def test_the_follower_takes_its_gains_from_the_config() -> None:
+    changed = replace(CONTROL, stanley_k=0.5, speed_kp=2.0, speed_ki=0.4, speed_i_limit=0.8)
+    f = PathFollower(P, changed)
+    assert (f.stanley.k, f.stanley.softening) == (0.5, CONTROL.stanley_softening)
+    assert (f.stanley.wheelbase, f.stanley.max_steer) == (P.wheelbase, P.max_steer)
+    assert (f.speed_pid.kp, f.speed_pid.ki, f.speed_pid.kd) == (2.0, 0.4, CONTROL.speed_kd)
+    assert f.speed_pid.i_limit == 0.8
+    assert (f.speed_pid.out_min, f.speed_pid.out_max) == (-P.max_decel, P.max_accel)
+    assert (f.window, f.stanley.window, f.stanley.behind) == (40, 40, 5)
+    # The closed loop's gains (the demo's run depends on them).
+    assert (CONTROL.stanley_k, CONTROL.stanley_softening) == (1.0, 1.0)
+    assert (CONTROL.speed_kp, CONTROL.speed_ki, CONTROL.speed_kd) == (3.0, 0.6, 0.0)
+    with pytest.raises(TypeError, match="^config"):
+        PathFollower(P, None)  # type: ignore[arg-type]

@@ -1,4 +1,4 @@
-"""The evaluations of issue 8: dataset loaders (shared real frames and hand-made layouts), `eval
+"""The evaluations: dataset loaders (shared real frames and hand-made layouts), `eval
 seg` (both IoU conventions checked exactly on a hand-made dataset, resume, best-of-N, saved
 masks) and `eval prompts` (the paper's scoring rule, case by case, through a scripted
 reasoner)."""
@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import pickle
 import time
 from pathlib import Path
 
@@ -177,9 +178,7 @@ def quadrant_dataset(root: Path) -> None:
 
 @pytest.fixture
 def quadrants(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> Path:
-    monkeypatch.setattr(evseg, "segmenter_for", lambda spec: Quadrants())
-    monkeypatch.setattr(study, "segmenter_for", lambda spec: Quadrants())
-    study._SEGMENTED.clear()
+    monkeypatch.setattr(evseg, "make_segmenter", lambda spec: Quadrants())
     root = tmp_path / "quad"
     quadrant_dataset(root)
     return root
@@ -356,21 +355,22 @@ def four_regions() -> tuple[Regions, np.ndarray]:
 )
 def test_the_paper_scoring_rule(ids: list[int], want: float) -> None:
     regions, truth = four_regions()
-    assert study.score(ids, regions, truth) == want
+    assert study.score(ids, regions, truth, 0.5, 0.5) == want
 
 
 def test_the_scoring_parameters() -> None:
     regions, truth = four_regions()
     # C is exactly half drivable: drivable only below a majority of 0.5.
-    assert study.drivable_masks(regions, truth) == {1, 2}
+    assert study.drivable_masks(regions, truth, majority=0.5) == {1, 2}
     assert study.drivable_masks(regions, truth, majority=0.4) == {1, 2, 3}
-    assert study.score([2], regions, truth, coverage=0.05) == 1.0
-    assert study.score([1], regions, truth, coverage=0.99) == 0.0
+    assert study.score([2], regions, truth, majority=0.5, coverage=0.05) == 1.0
+    assert study.score([1], regions, truth, majority=0.5, coverage=0.99) == 0.0
     # Every mask drivable: naming every mask names all drivable ones.
-    assert study.score([1, 2, 3, 4], regions, np.ones_like(truth)) == 1.0
+    assert study.score([1, 2, 3, 4], regions, np.ones_like(truth), 0.5, 0.5) == 1.0
     # No drivable mask: only an empty answer is right.
     none = np.zeros_like(truth)
-    assert study.score([], regions, none) == 1.0 and study.score([4], regions, none) == 0.0
+    assert study.score([], regions, none, 0.5, 0.5) == 1.0
+    assert study.score([4], regions, none, 0.5, 0.5) == 0.0
 
 
 class Scripted:
@@ -454,6 +454,42 @@ def test_the_prompt_study_tables(quadrants: Path, tmp_path: Path) -> None:
             ),
             tmp_path / "o3",
         )
+
+
+def test_a_run_builds_each_segmenter_once_and_segments_each_image_once(
+    quadrants: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The runs hold their segmenters (`Segmenters`), not the module: one per run and spec; the
+    prompt study segments each image once for all its combinations."""
+    built: list[str] = []
+    segmented: list[int] = []
+
+    class Counted(Quadrants):
+        def segment(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
+            segmented.append(1)
+            return super().segment(image, points)
+
+    def make(spec: str) -> Counted:
+        built.append(spec)
+        return Counted()
+
+    monkeypatch.setattr(evseg, "make_segmenter", make)
+    settings = study.StudySettings(
+        "generic", str(quadrants), None, "classical", ["heuristic", "best-union"], repeats=1
+    )
+    report = study.evaluate(settings, tmp_path / "prompts")
+    assert len(report.rows) == 2 * 2 * 12
+    assert built == ["classical"] and len(segmented) == 2
+    evseg.evaluate(
+        evseg.SegSettings("generic", str(quadrants), None, "classical", "oracle"), tmp_path / "s"
+    )
+    assert built == ["classical"] * 2 and len(segmented) == 4
+    # A copy for a worker process starts empty: segmenters (SAM2's weights) do not travel.
+    segmenters = evseg.Segmenters()
+    first = segmenters("classical")
+    assert segmenters("classical") is first and len(built) == 3
+    copy = pickle.loads(pickle.dumps(segmenters))
+    assert copy("classical") is not first and len(built) == 4
 
 
 @needs_data

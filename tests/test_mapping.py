@@ -3,11 +3,18 @@ planning grid in step with the map and reports exactly the cells that changed.""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from offroad.config import NavConfig
 from offroad.mapping import GeometryCheck, Mapper, inflated
 from offroad.planner import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+
+NAV = NavConfig()
+# The geometric check as the closed loop runs it.
+CHECK = GeometryCheck(NAV.hazard_step, NAV.hazard_spread, NAV.hazard_min_points, NAV.hazard_grow)
 
 
 def ground(nx: int = 100, ny: int = 100, spacing: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
@@ -20,7 +27,7 @@ def ground(nx: int = 100, ny: int = 100, spacing: float = 0.05) -> tuple[np.ndar
 def test_slopes_are_not_hazards() -> None:
     grid = OccupancyGrid(40, 40, 0.2)
     pts, drivable = ground()
-    m = Mapper(grid, 0.0, GeometryCheck(), map_range=100.0)
+    m = Mapper(grid, 0.0, CHECK, map_range=100.0)
     up = m.add_frame(pts, drivable, (0.0, 0.0))
     assert up.hazards_added == 0
     values = grid.to_array()
@@ -32,7 +39,7 @@ def test_a_ditch_labelled_drivable_becomes_occupied() -> None:
     pts, drivable = ground()
     trench = (pts[..., 1] >= 3.0) & (pts[..., 1] < 3.6)
     pts[..., 2][trench] -= 0.8
-    for check, expect_hazard in ((None, False), (GeometryCheck(), True)):
+    for check, expect_hazard in ((None, False), (CHECK, True)):
         grid = OccupancyGrid(40, 40, 0.2)
         m = Mapper(grid, 0.0, check, map_range=100.0)
         up = m.add_frame(pts, drivable, (0.0, 0.0))
@@ -52,7 +59,7 @@ def test_a_wall_inside_one_cell_is_a_hazard() -> None:
     pts, drivable = ground(nx=20, ny=20, spacing=0.01)  # all in a 0.2 m patch: cells (5..6, 5..6)
     pts[::2, ::2, 2] += 0.5  # points half a metre up in the same cells: a vertical face
     grid = OccupancyGrid(40, 40, 0.2)
-    Mapper(grid, 0.0, GeometryCheck(), map_range=100.0).add_frame(pts, drivable, (0.0, 0.0))
+    Mapper(grid, 0.0, CHECK, map_range=100.0).add_frame(pts, drivable, (0.0, 0.0))
     assert (grid.to_array() == OCCUPIED).any()
 
 
@@ -83,13 +90,17 @@ def test_planning_grid_follows_the_map_and_reports_changes() -> None:
 
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="^max_step"):
-        GeometryCheck(max_step=0.0)
+        replace(CHECK, max_step=0.0)
     with pytest.raises(ValueError, match="^min_points"):
-        GeometryCheck(min_points=0)
+        replace(CHECK, min_points=0)
+    with pytest.raises(ValueError, match="^grow"):
+        replace(CHECK, grow=-1)
     grid = OccupancyGrid(10, 10, 0.2)
     with pytest.raises(ValueError, match="^map_range"):
         Mapper(grid, 0.0, None, map_range=float("nan"))
-    m = Mapper(grid, 0.0)
+    with pytest.raises(ValueError, match="^obstacle_range"):
+        Mapper(grid, 0.0, None, NAV.map_range, obstacle_range=0.0)
+    m = Mapper(grid, 0.0, None, NAV.map_range)
     with pytest.raises(ValueError, match="^points"):
         m.add_frame(np.zeros((4, 3), np.float32), np.ones(4, bool), (0.0, 0.0))
     with pytest.raises(ValueError, match="^drivable"):

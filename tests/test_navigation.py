@@ -1,7 +1,7 @@
 """The closed loop: a short run reaches its goal the same way every time, the geometric check
 keeps the vehicle out of the ditch the labels call drivable, failing reasoners and empty frames
 never crash a run, the demo writes its outputs, and the Gymnasium environment passes
-gymnasium's checker."""
+gymnasium's checker; and the stack runs with what `offroad.config` says."""
 
 from __future__ import annotations
 
@@ -11,11 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from offroad.config import NavConfig
+from offroad.config import ControlConfig, NavConfig, PerceptionConfig
 from offroad.navigation import Navigator
 from offroad.perception.segmenters import make_segmenter
+from offroad.perception.tracking import FlowPropagator
+from offroad.planner import VehicleParams
 from offroad.sim.camera import CameraParams
 from offroad.sim.world import build
+from offroad.stack import NavStack
 from offroad.vlm.specs import make_reasoner
 from offroad.vlm.types import Answer, Query
 
@@ -224,3 +227,154 @@ def test_a_global_plan_that_becomes_impossible_stops_the_vehicle() -> None:
     assert any(f.kind == "no global path" for f in nav.faults)
     assert nav.outcome is not None and not nav.outcome[0]
     assert abs(nav.state.speed) < 0.05  # it stopped, and the run ended without a crash
+
+
+def configured(stack: NavStack) -> dict[str, object]:
+    """The values the stack's components run with, by the configuration field each comes from
+    (`NavConfig`'s, or `PerceptionConfig.tracker_reset`, or `ControlConfig`'s)."""
+    mapper, tracker, follower = stack.mapper, stack.tracker, stack.follower
+    check = mapper.geometry
+    assert check is not None and isinstance(tracker.propagator, FlowPropagator)
+    planners = (stack.local_planner, stack.tight_planner, stack.seen_planner)
+    distances = {p.options["obstacle_distance"] for p in planners}
+    weights = {p.options["obstacle_weight"] for p in planners}
+    assert len(distances) == len(weights) == 1  # all three planners alike
+    steer = {p.vehicle.max_steer for p in planners}
+    assert len(steer) == 1
+    return {
+        "dt": stack.bicycle.dt,
+        "cruise_speed": stack.bicycle.max_speed,
+        "map_range": mapper.map_range,
+        "obstacle_range": mapper.obstacle_range,
+        "hazard_step": check.max_step,
+        "hazard_spread": check.max_spread,
+        "hazard_min_points": check.min_points,
+        "hazard_grow": check.grow,
+        "local_time_limit": stack.local_planner.options["time_limit"],
+        "tight_time_limit": stack.tight_planner.options["time_limit"],
+        "obstacle_distance": distances.pop(),
+        "obstacle_weight": weights.pop(),
+        "plan_steer": steer.pop(),
+        "plan_margin": (stack.local_planner.vehicle.width - stack.vehicle.width) / 2,
+        "track_agreement": tracker.min_agreement,
+        "track_min_area": tracker.min_area,
+        "track_min_fraction": tracker.min_fraction,
+        "track_flow_width": tracker.propagator.work_width,
+        "footprint_spacing": len(stack._fine_footprint),  # the points under it
+        "tracker_reset": tracker.reset_every,
+        "stanley_k": follower.stanley.k,
+        "stanley_softening": follower.stanley.softening,
+        "speed_kp": follower.speed_pid.kp,
+        "speed_ki": follower.speed_pid.ki,
+        "speed_i_limit": follower.speed_pid.i_limit,
+        "goal_tolerance (control)": follower.goal_tolerance,
+        "creep_speed": follower.creep_speed,
+        "feedforward_lead": follower.feedforward_lead,
+        "window": follower.window,
+    }
+
+
+def expected(nav: NavConfig, perception: PerceptionConfig, control: ControlConfig) -> dict:
+    """What `configured` should find for these configurations."""
+    from offroad.vehicle import footprint_points
+
+    want: dict[str, object] = {}
+    for name in (
+        "dt",
+        "cruise_speed",
+        "map_range",
+        "obstacle_range",
+        "hazard_step",
+        "hazard_spread",
+        "hazard_min_points",
+        "hazard_grow",
+        "local_time_limit",
+        "tight_time_limit",
+        "obstacle_distance",
+        "obstacle_weight",
+        "plan_steer",
+        "track_agreement",
+        "track_min_area",
+        "track_min_fraction",
+        "track_flow_width",
+    ):
+        want[name] = getattr(nav, name)
+    want["plan_margin"] = pytest.approx(nav.plan_margin)
+    want["footprint_spacing"] = len(
+        footprint_points(VehicleParams(), spacing=nav.footprint_spacing)
+    )
+    want["tracker_reset"] = perception.tracker_reset
+    for name in ("stanley_k", "stanley_softening", "speed_kp", "speed_ki", "speed_i_limit"):
+        want[name] = getattr(control, name)
+    want["goal_tolerance (control)"] = control.goal_tolerance
+    want["creep_speed"] = control.creep_speed
+    want["feedforward_lead"] = control.feedforward_lead
+    want["window"] = control.window
+    return want
+
+
+def test_the_stack_runs_with_what_offroad_config_says() -> None:
+    """The defaults a user reads in `offroad.config` are the ones the stack's components get,
+    and a changed value reaches its component."""
+
+    def stack(**configs: object) -> NavStack:
+        return NavStack(
+            make_segmenter("classical"),
+            make_reasoner("oracle"),
+            (10.0, 10.0, 0.0),
+            (60.0, 60.0),
+            **configs,  # type: ignore[arg-type]
+        )
+
+    default = stack()
+    assert configured(default) == expected(NavConfig(), PerceptionConfig(), ControlConfig())
+    nav = NavConfig(
+        dt=0.04,
+        cruise_speed=3.0,
+        map_range=12.0,
+        obstacle_range=6.0,
+        hazard_step=0.25,
+        hazard_spread=0.35,
+        hazard_min_points=3,
+        hazard_grow=1,
+        local_time_limit=0.3,
+        tight_time_limit=1.2,
+        obstacle_distance=0.8,
+        obstacle_weight=2.0,
+        plan_steer=0.4,
+        plan_margin=0.3,
+        track_agreement=0.7,
+        track_min_area=0.4,
+        track_min_fraction=0.01,
+        track_flow_width=240,
+        footprint_spacing=0.2,
+    )
+    perception = PerceptionConfig(tracker_reset=10)
+    control = ControlConfig(
+        stanley_k=1.5,
+        stanley_softening=0.5,
+        speed_kp=2.0,
+        speed_ki=0.5,
+        speed_i_limit=0.8,
+        goal_tolerance=0.15,
+        creep_speed=0.2,
+        feedforward_lead=0.3,
+        window=30,
+    )
+    changed = stack(config=nav, perception=perception, control=control)
+    got, want = configured(changed), expected(nav, perception, control)
+    assert got == want
+    assert all(got[k] != v for k, v in configured(default).items()), "every value changed"
+    # The constants of the stack's own rules are read from its configuration as it runs.
+    assert changed.config is nav and changed.perception is perception
+    assert changed.follower.config is control
+    world, scen = build("short", 0)
+    edge = Navigator(
+        world,
+        scen,
+        make_segmenter("classical"),
+        make_reasoner("oracle"),
+        config=NavConfig(world_margin=world.size * world.resolution),
+    )
+    edge.step()
+    assert edge.outcome == (False, "left the world")

@@ -15,14 +15,18 @@ from skimage.segmentation import felzenszwalb
 from typer.testing import CliRunner
 
 from offroad.cli import app
-from offroad.config import PerceptionConfig
+from offroad.config import NavConfig, PerceptionConfig
 from offroad.eval import datasets
 from offroad.eval import segmentation as ev
 from offroad.perception import (
     ClassicalSegmenter,
+    DrivableTracker,
+    FlowPropagator,
+    Propagator,
     Regions,
     annotate,
     collage,
+    make_propagator,
     make_segmenter,
     merge_by_iou,
     postprocess,
@@ -36,6 +40,8 @@ from offroad.perception.masks import anchor
 
 DATA = datasets.default_root()
 needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"no real frames at {DATA}")
+CFG = PerceptionConfig()
+NAV = NavConfig()
 
 
 def box(h: int, w: int, x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
@@ -143,8 +149,9 @@ def test_area_filter_scales_with_the_image() -> None:
     h, w = 72, 128  # a hundredth of the reference area: the threshold is 100 px
     big = box(h, w, 0, 0, 10, 10)  # 100 px: kept
     small = box(h, w, 50, 50, 59, 61)  # 99 px: dropped
-    r = postprocess(np.array([small, big]))
+    r = postprocess(np.array([small, big]), CFG.tau_iou, scaled_area_threshold(h, w), 1)
     assert len(r) == 1 and (r.masks[0] == big).all()
+    assert scaled_area_threshold(h, w, CFG.tau_area) == scaled_area_threshold(h, w) == 100
 
 
 def test_numbering_order_ids_and_anchors() -> None:
@@ -153,7 +160,7 @@ def test_numbering_order_ids_and_anchors() -> None:
     top_left = box(h, w, 0, 0, 40, 30)
     bottom = box(h, w, 0, 60, 100, 100)
     ring = box(h, w, 30, 32, 70, 58) & ~box(h, w, 40, 38, 60, 52)  # its centre is a hole
-    r = postprocess(np.array([bottom, top_right, ring, top_left]), tau_area=0, first_id=7)
+    r = postprocess(np.array([bottom, top_right, ring, top_left]), 0.5, tau_area=0, first_id=7)
     assert r.ids.tolist() == [7, 8, 9, 10]
     np.testing.assert_array_equal(r.masks[0], top_left)
     np.testing.assert_array_equal(r.masks[1], top_right)
@@ -185,9 +192,9 @@ def test_the_partition_path_equals_the_general_one(seed, segments, h, w) -> None
 
 def test_bad_masks() -> None:
     with pytest.raises(TypeError, match="^masks"):
-        postprocess(np.zeros((2, 5, 5), np.uint8))
+        postprocess(np.zeros((2, 5, 5), np.uint8), 0.5, 0, 1)
     with pytest.raises(ValueError, match="^masks"):
-        postprocess(np.zeros((5, 5), bool))
+        postprocess(np.zeros((5, 5), bool), 0.5, 0, 1)
     with pytest.raises(ValueError, match="^tau_iou"):
         merge_by_iou(np.zeros((1, 5, 5), bool), 0.0)
     with pytest.raises(ValueError, match="^mask"):
@@ -200,7 +207,7 @@ def test_bad_masks() -> None:
 def test_overlay_numbers_and_collage() -> None:
     h, w = 120, 200
     image = np.full((h, w, 3), 90, np.uint8)
-    r = postprocess(np.array([box(h, w, 0, 0, 100, 120), box(h, w, 100, 0, 200, 120)]), tau_area=0)
+    r = postprocess(np.array([box(h, w, 0, 0, 100, 120), box(h, w, 100, 0, 200, 120)]), 0.5, 0, 1)
     out = annotate(image, r)
     assert out.shape == image.shape and out.dtype == np.uint8
     assert not np.array_equal(out[10, 10], out[10, 190])  # two colours
@@ -508,12 +515,27 @@ def region_under(seg, fx: float, fy: float):
     return ask
 
 
-def test_the_tracker_follows_a_moving_scene_and_asks_once() -> None:
-    from offroad.perception import DrivableTracker, FlowPropagator
+def new_tracker(propagator: Propagator, **changes: float) -> DrivableTracker:
+    """A tracker with the closed loop's settings (`NavConfig`, `PerceptionConfig`), but for
+    `changes`."""
+    settings = {
+        "reset_every": CFG.tracker_reset,
+        "min_area": NAV.track_min_area,
+        "min_fraction": NAV.track_min_fraction,
+        "min_agreement": NAV.track_agreement,
+    }
+    return DrivableTracker(propagator, **(settings | changes))  # type: ignore[arg-type]
 
+
+def flow(segmenter: object = None) -> FlowPropagator:
+    """The classical propagator at the closed loop's working width."""
+    return FlowPropagator(segmenter, work_width=NAV.track_flow_width)
+
+
+def test_the_tracker_follows_a_moving_scene_and_asks_once() -> None:
     seg = make_segmenter("classical")
     base, truth = synthetic_scene(200, 360)
-    tracker = DrivableTracker(FlowPropagator(seg))
+    tracker = new_tracker(flow(seg))
     ask = region_under(seg, 0.5, 0.95)  # the trail
     for shift in range(0, 30, 6):  # the view pans 6 px a frame
         frame = np.roll(base, shift, axis=1)
@@ -525,8 +547,6 @@ def test_the_tracker_follows_a_moving_scene_and_asks_once() -> None:
 
 
 def test_the_tracker_asks_again_when_the_track_is_lost() -> None:
-    from offroad.perception import DrivableTracker, FlowPropagator
-
     seg = make_segmenter("classical")
     scene, _ = synthetic_scene(120, 200)
     calls = []
@@ -535,7 +555,7 @@ def test_the_tracker_asks_again_when_the_track_is_lost() -> None:
         calls.append(1)
         return largest_bottom_region(seg)(image)
 
-    tracker = DrivableTracker(FlowPropagator(seg))
+    tracker = new_tracker(flow(seg))
     tracker.update(scene, ask)
     sky = np.full_like(scene, 200)  # the ground is gone from view
     step = tracker.update(sky, ask)
@@ -543,21 +563,17 @@ def test_the_tracker_asks_again_when_the_track_is_lost() -> None:
 
 
 def test_the_memory_is_cleared_every_reset_frames_without_asking() -> None:
-    from offroad.perception import DrivableTracker, FlowPropagator
-
     seg = make_segmenter("classical")
     scene, _ = synthetic_scene(120, 200)
-    tracker = DrivableTracker(FlowPropagator(seg), reset_every=2)
+    tracker = new_tracker(flow(seg), reset_every=2)
     steps = [tracker.update(scene, largest_bottom_region(seg)) for _ in range(7)]
     assert [s.reset for s in steps] == [False, False, True, False, True, False, True]
     assert tracker.reasoner_calls == 1 and tracker.resets == 3
 
 
 def test_bad_tracking_input() -> None:
-    from offroad.perception import DrivableTracker, FlowPropagator
-
     scene, _ = synthetic_scene(60, 80)
-    p = FlowPropagator()
+    p = flow()
     with pytest.raises(RuntimeError, match="^step"):
         p.step(scene)
     with pytest.raises(ValueError, match="^mask"):
@@ -567,11 +583,15 @@ def test_bad_tracking_input() -> None:
     p.start(scene, np.ones((60, 80), bool))
     with pytest.raises(ValueError, match="^image"):
         p.step(scene[:30])
+    with pytest.raises(ValueError, match="^work_width"):
+        FlowPropagator(work_width=8)
     with pytest.raises(ValueError, match="^reset_every"):
-        DrivableTracker(p, reset_every=0)
+        new_tracker(p, reset_every=0)
     with pytest.raises(ValueError, match="^min_agreement"):
-        DrivableTracker(p, min_agreement=2.0)
-    tracker = DrivableTracker(FlowPropagator())
+        new_tracker(p, min_agreement=2.0)
+    with pytest.raises(ValueError, match="^min_area"):
+        new_tracker(p, min_area=-0.1)
+    tracker = new_tracker(flow())
     with pytest.raises(ValueError, match="ask"):
         tracker.update(scene, lambda image: np.zeros((3, 3), bool))
 
@@ -579,13 +599,13 @@ def test_bad_tracking_input() -> None:
 @needs_data
 def test_the_orfd_sequence_is_tracked_with_at_most_two_reasoner_calls() -> None:
     """The stand-in reasoner names the segment under a pixel of the road (35 % across, 90 %
-    down). Measured: 1 call over the 6 frames; the tracked road equals a fresh answer on every
-    frame (IoU 1.0)."""
-    from offroad.perception import DrivableTracker, FlowPropagator
-
+    down), and the track counts as lost below an agreement of 0.6 (the value docs/perception.md
+    describes; the closed loop's `NavConfig.track_agreement`, 0.9, asks 3 times here).
+    Measured: 1 call over the 6 frames; the tracked road equals a fresh answer on every frame
+    (IoU 1.0)."""
     seg = make_segmenter("classical")
     ask = region_under(seg, 0.35, 0.9)
-    tracker = DrivableTracker(FlowPropagator(seg))
+    tracker = new_tracker(flow(seg), min_agreement=0.6)
     frames = datasets.orfd_sequence()
     for frame in frames:
         step = tracker.update(frame, ask)
@@ -594,12 +614,11 @@ def test_the_orfd_sequence_is_tracked_with_at_most_two_reasoner_calls() -> None:
 
 
 def test_propagators_by_spec() -> None:
-    from offroad.perception import FlowPropagator, make_propagator
-
-    p = make_propagator("classical")
+    p = make_propagator("classical", flow_width=240)
     assert isinstance(p, FlowPropagator) and isinstance(p.segmenter, ClassicalSegmenter)
+    assert p.work_width == 240
     seg = ClassicalSegmenter(scale=100.0)
-    assert make_propagator("classical", seg).segmenter is seg
+    assert make_propagator("classical", seg, flow_width=320).segmenter is seg
     for spec, exc in (("sam2:", ValueError), ("flow", ValueError), (None, TypeError)):
         with pytest.raises(exc, match="^spec"):
-            make_propagator(spec)
+            make_propagator(spec, flow_width=320)  # type: ignore[arg-type]

@@ -113,7 +113,7 @@ def scene_query(single: bool = False) -> tuple[Query, np.ndarray]:
     truth = np.zeros((h, w), bool)
     truth[:, 20:60] = True
     truth[:, 15:20] = True  # a sliver of band 1 (a quarter of it): not a majority
-    regions = postprocess(masks, tau_area=0)
+    regions = postprocess(masks, tau_iou=0.5, tau_area=0, first_id=1)
     image = np.zeros((h, w, 3), np.uint8)
     return Query(image, image, regions, "which?", single, labels=truth), truth
 

@@ -172,7 +172,7 @@ def make_query(single: bool = False, n: int = 6) -> Query:
     band = H // max(n, 1)
     for k in range(n):
         masks[k, k * band : (k + 1) * band] = True
-    regions = postprocess(masks, tau_area=0)
+    regions = postprocess(masks, tau_iou=0.5, tau_area=0, first_id=1)
     return Query(image, shown, regions, "Which regions are drivable? Numbers only.", single)
 
 

@@ -1,4 +1,10 @@
-"""Every parameter the paper names, with its default and unit, in one place."""
+"""Every tunable of the stack, with its default and unit, in one place: the grid
+(`GridConfig`), the segmentation module and the tracker's memory (`PerceptionConfig`), the
+closed loop (`NavConfig`: rates, speeds, mapping, planning, tracking, faults), and the path
+follower (`ControlConfig`: Stanley, the speed PID and the speed profile). The library's
+components take these values as arguments; the entry points (`offroad.stack.NavStack`,
+`offroad.navigation.Navigator`, `offroad.perception.segment_frame`) take these objects and
+default to them."""
 
 from __future__ import annotations
 
@@ -46,7 +52,8 @@ class PerceptionConfig:
 
 @dataclass(frozen=True)
 class NavConfig:
-    """The closed loop (`offroad.navigation`): rates, speeds, when a run ends, faults."""
+    """The closed loop (`offroad.stack`, `offroad.navigation`): rates, speeds, when a run ends,
+    mapping, the geometric check, planning, tracking, faults."""
 
     dt: float = 0.05  # seconds per control step (20 Hz)
     perception_every: int = 4  # control steps per perception, mapping and planning tick (5 Hz)
@@ -56,25 +63,42 @@ class NavConfig:
     stall_time: float = 25.0  # seconds without moving `stall_progress` metres: failure
     stall_progress: float = 1.0  # metres
     detour_time: float = 90.0  # seconds without getting `stall_progress` nearer the goal
+    world_margin: float = 1.0  # metres: nearer the simulated world's edge, the vehicle left it
     map_update: str = "log_odds"  # the grid's fusion rule: evidence accumulates over frames
     map_p_miss: float = 0.3  # log_odds: a free verdict weighs as much as an obstacle's (0.7)
     map_range: float = 15.0  # metres: farther points are not mapped (far labels are unreliable)
     obstacle_range: float = 8.0  # metres: farther points labelled not drivable are not mapped
-    replan_margin: float = 0.15  # keep the global path unless blocked or 15 % (+2 m) longer
+    hazard_step: float = 0.2  # metres between 8-neighbours' lowest points: a step (geometry)
+    hazard_spread: float = 0.3  # metres between a cell's lowest and highest point: a wall
+    hazard_min_points: int = 2  # cells with fewer points are not judged by the geometric check
+    hazard_grow: int = 2  # cells: the geometric check's hazards are grown by this many each way
+    replan_margin: float = 0.15  # keep the global path unless blocked or 15 % (+ slack) longer
+    replan_slack: float = 2.0  # metres: that slack
+    replan_reach: int = 3  # cells: ... and only while it passes this near the vehicle
     local_window: float = 30.0  # metres: Hybrid A*'s square window along the global path
     local_max_age: float = 1.0  # seconds a local trajectory is kept while clear (manoeuvres:
     local_keep_remaining: float = 6.0  # till done) and longer than this many metres
+    manoeuvre_keep_remaining: float = 0.5  # metres: a manoeuvre is kept while more is left
+    clear_check_stride: int = 5  # every n-th pose of a kept trajectory is checked for collision
     local_time_limit: float = 0.4  # seconds per Hybrid A* search
     local_retry: float = 1.0  # seconds a stopped vehicle waits after a failed search
     tight_time_limit: float = 1.5  # seconds for the margin-free search of a stopped vehicle
+    tight_retry: float = 2.0  # seconds between two such searches (they are long)
+    stopped_speed: float = 0.1  # m/s: below this the vehicle counts as stopped for them
+    unstuck_clearance: float = 0.1  # metres around the footprint freed for the way out they plan
+    footprint_spacing: float = 0.1  # metres between footprint points: the cells under it are free
     plan_steer: float = 0.45  # rad: Hybrid A*'s steering limit, under the vehicle's 0.5
     plan_margin: float = 0.25  # metres added around the footprint Hybrid A* plans with
     obstacle_weight: float = 1.0  # Hybrid A*'s cost per metre driven near obstacles
+    obstacle_distance: float = 1.0  # metres from the footprint at which that cost falls to 0
     recovery_after: float = 3.0  # seconds without a plan before label obstacles nearby go
     recovery_radius: float = 12.0  # metres around the vehicle whose label obstacles go
     fault_slowdown: float = 0.5  # speed factor while perception is failing
     fault_stop_after: float = 3.0  # seconds of failing perception before the vehicle stops
     track_agreement: float = 0.9  # the tracker asks again below this agreement (IoU)
+    track_min_area: float = 0.5  # ... or when the area falls below this share of the asked one
+    track_min_fraction: float = 0.005  # ... or below this share of the image
+    track_flow_width: int = 320  # pixels: the classical tracker's optical flow runs this wide
     unjudged_unknown: bool = True  # pixels in no numbered mask add nothing to the map
     geometry: bool = True  # the geometric check (steps, walls, ditches) on top of the labels
     prompt: str = "specific-mnp-collage"  # the VLM prompt (offroad.vlm.prompts)
@@ -101,6 +125,12 @@ class NavConfig:
             "tight_time_limit",
             "recovery_after",
             "recovery_radius",
+            "obstacle_distance",
+            "stopped_speed",
+            "tight_retry",
+            "unstuck_clearance",
+            "footprint_spacing",
+            "world_margin",
         ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0 and v < float("inf")):
@@ -109,7 +139,38 @@ class NavConfig:
             raise ValueError(
                 f"perception_every: expected a positive integer, got {self.perception_every!r}"
             )
+        for name, low in (("replan_reach", 0), ("clear_check_stride", 1)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise ValueError(f"{name}: expected an integer >= {low}, got {v!r}")
         if not (0.0 <= self.fault_slowdown <= 1.0):
             raise ValueError(
                 f"fault_slowdown: expected a fraction in [0, 1], got {self.fault_slowdown!r}"
             )
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    """The path follower (`offroad.control.PathFollower`): the Stanley steering law, the PID on
+    the speed, and the speed profile it drives toward. The vehicle's own limits (wheelbase,
+    steering, acceleration, speeds) come from its `BicycleParams`."""
+
+    stanley_k: float = 1.0  # 1/s: steer = heading error + arctan(k * e / (softening + |v|))
+    stanley_softening: float = 1.0  # m/s added to the speed in that law (sane near standstill)
+    speed_kp: float = 3.0  # 1/s: m/s^2 of acceleration per m/s of speed error
+    speed_ki: float = 0.6  # 1/s^2: per metre of integrated speed error
+    speed_kd: float = 0.0  # m/s^2 per m/s^2 of the measured speed's rate
+    speed_i_limit: float = 1.0  # m/s^2: the integral term's bound
+    feedforward_lead: float = 0.2  # metres: the PID's feed-forward keeps to the profile this far
+    max_lateral_accel: float = 1.5  # m/s^2: the profile's speed on a curve of curvature kappa
+    goal_decel: float = 1.0  # m/s^2: the profile's braking toward each cusp and the end
+    goal_accel: float = 1.0  # m/s^2: the profile's speed-up after each slow stretch and cusp
+    goal_tolerance: float = 0.1  # metres along the path from a run's end that count as there
+    stop_speed: float = 0.05  # m/s: at most this counts as stopped (the next run may start)
+    creep_speed: float = 0.3  # m/s: the least target speed before a run's end
+    slow_for_steering: bool = True  # slow where the steering cannot follow the path's swings
+    steer_window: float = 0.3  # metres within which the steering must catch up with the path
+    align_at_start: bool = True  # at standstill, turn the wheels before moving off
+    steer_tolerance: float = 0.05  # rad: how near Stanley's command the wheels must be first
+    window: int = 40  # path segments ahead of the last match the nearest-point searches look
+    behind: int = 5  # segments behind it

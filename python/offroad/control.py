@@ -11,6 +11,10 @@ into its same-direction runs, each sharing its cusp row with the next.
 Cross-track errors are signed: positive when the guide point is to the right of the path,
 looking along the direction of travel (so a positive error steers toward the left when driving
 forward).
+
+Gains and limits are arguments: ``offroad.config.ControlConfig`` holds the path follower's
+(Stanley's gain, the speed PID's gains, the profile's limits), and the vehicle's geometry and
+limits come from its ``BicycleParams``.
 """
 
 from __future__ import annotations
@@ -22,6 +26,8 @@ from numbers import Integral, Real
 import numpy as np
 import numpy.typing as npt
 
+from offroad.config import ControlConfig
+from offroad.planner import VehicleParams
 from offroad.vehicle import BicycleParams, VehicleState, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
@@ -173,17 +179,19 @@ class Stanley:
     the last match to `window` after it, so a path that comes back close to itself (or over
     itself) is tracked in order and each call costs the same however long the path is; start
     the vehicle near the path's first row (as a fresh Hybrid A* trajectory has it), or give
-    ``set_path`` the row to start from.
+    ``set_path`` the row to start from. ``from_config`` takes the gains and the search's
+    extent from a ``ControlConfig`` and the geometry from the vehicle.
     """
 
     def __init__(
         self,
-        k: float = 1.0,
-        softening: float = 1.0,
-        max_steer: float = 0.5,
-        wheelbase: float = 2.10,
-        window: int = 40,
-        behind: int = 5,
+        *,
+        k: float,
+        softening: float,
+        max_steer: float,
+        wheelbase: float,
+        window: int,
+        behind: int,
     ) -> None:
         self.k = _number("k", k, low=0.0, strict=True)
         self.softening = _number("softening", softening, low=0.0, strict=True)
@@ -198,6 +206,19 @@ class Stanley:
         self._matcher: _Matcher | None = None
         self._tangent: FloatArray | None = None
         self._feedforward: FloatArray | None = None
+
+    @classmethod
+    def from_config(cls, params: BicycleParams, config: ControlConfig) -> Stanley:
+        """Stanley for the vehicle `params` (its steering limit and wheelbase) with the gain,
+        the softening speed and the search's window of `config`."""
+        return cls(
+            k=config.stanley_k,
+            softening=config.stanley_softening,
+            max_steer=params.max_steer,
+            wheelbase=params.wheelbase,
+            window=config.window,
+            behind=config.behind,
+        )
 
     @property
     def path(self) -> FloatArray | None:
@@ -391,13 +412,13 @@ class PID:
 def speed_profile(
     path_xy_heading: npt.ArrayLike,
     max_speed: float,
-    max_lateral_accel: float = 1.5,
-    goal_decel: float = 1.0,
+    max_lateral_accel: float,
+    goal_decel: float,
     end_speed: float = 0.0,
     max_reverse_speed: float | None = None,
     max_steer_rate: float | None = None,
-    wheelbase: float = 2.10,
-    steer_window: float = 0.3,
+    wheelbase: float | None = None,
+    steer_window: float | None = None,
     accel: float | None = None,
 ) -> FloatArray:
     """Target speed (m/s, signed: negative where the path reverses) at each row of a (K, 3)
@@ -408,7 +429,8 @@ def speed_profile(
     |kappa|)`` for the path's curvature kappa there, 0 at cusps and `end_speed` (a magnitude)
     at the last row. Given `max_steer_rate` (rad/s), it is also at most ``max_steer_rate *
     steer_window / swing``, where swing is how far the bicycle's steering angle for the path,
-    ``arctan(wheelbase * kappa)``, ranges over the `steer_window` metres up to the row: slow
+    ``arctan(wheelbase * kappa)`` (`wheelbase` by default the planner's vehicle's,
+    ``VehicleParams().wheelbase``), ranges over the `steer_window` metres up to the row: slow
     enough that a steering which starts to turn where the curvature changes catches up within
     `steer_window` (Hybrid A* switches between full lock either way within a metre; where the
     curvature changes smoothly this is ``max_steer_rate / |d(steer)/ds|``). Given `accel`, a
@@ -427,9 +449,14 @@ def speed_profile(
     max_reverse_speed = _number("max_reverse_speed", max_reverse_speed, low=0.0, strict=True)
     if max_steer_rate is not None:
         max_steer_rate = _number("max_steer_rate", max_steer_rate, low=0.0, strict=True)
-    steer_window = _number("steer_window", steer_window, low=0.0, strict=True)
+    if steer_window is not None:
+        steer_window = _number("steer_window", steer_window, low=0.0, strict=True)
+    elif max_steer_rate is not None:
+        raise ValueError("steer_window: expected a number of metres with max_steer_rate")
     if accel is not None:
         accel = _number("accel", accel, low=0.0, strict=True)
+    if wheelbase is None:
+        wheelbase = VehicleParams().wheelbase
     wheelbase = _number("wheelbase", wheelbase, low=0.0, strict=True)
     if p.shape[1] == 3:
         runs = [np.column_stack([p, np.ones(len(p))])]
@@ -449,6 +476,7 @@ def speed_profile(
                 np.sqrt(max_lateral_accel / np.abs(kappa)),
             )
             if max_steer_rate is not None:
+                assert steer_window is not None
                 swing = _swing_behind(np.arctan(wheelbase * kappa), s, steer_window)
                 vr = np.minimum(vr, max_steer_rate * steer_window / swing)
         vr[-1] = 0.0 if r < len(runs) - 1 else min(vr[-1], end_speed)
@@ -481,16 +509,19 @@ class FollowInfo:
 
 class PathFollower:
     """Drives a (K, 4) trajectory: Stanley for the steering, and for the acceleration a PID on
-    the speed along the direction of travel, with the profile's own acceleration as
-    feed-forward, toward ``speed_profile``'s targets at the rear axle.
+    the speed along the direction of travel, with the profile's own acceleration over the next
+    `feedforward_lead` metres as feed-forward, toward ``speed_profile``'s targets at the rear
+    axle.
 
-    The profile of each run keeps to `max_speed` / `max_reverse_speed` (default: the
-    vehicle's), `max_lateral_accel`, `goal_accel` and `goal_decel`, and (with
-    `slow_for_steering`) slows where the path's steering angle swings faster than the
-    vehicle's ``max_steer_rate`` can follow within `steer_window` metres. That matters on
-    Hybrid A* paths, which use full lock and switch lock to lock within a metre: plan them
-    with a little less steering than the vehicle has (say 0.45 of 0.5 rad), or any lag leaves
-    the vehicle no steering to recover with.
+    `params` is the vehicle (its geometry and limits), `config` the gains and the profile's
+    limits (the fields named below are ``ControlConfig``'s); `stanley` and `speed_pid`, when
+    given, replace the controllers built from them. The profile of each run keeps to
+    `max_speed` / `max_reverse_speed` (default: the vehicle's), `max_lateral_accel`,
+    `goal_accel` and `goal_decel`, and (with `slow_for_steering`) slows where the path's
+    steering angle swings faster than the vehicle's ``max_steer_rate`` can follow within
+    `steer_window` metres. That matters on Hybrid A* paths, which use full lock and switch lock
+    to lock within a metre: plan them with a little less steering than the vehicle has (say
+    0.45 of 0.5 rad), or any lag leaves the vehicle no steering to recover with.
 
     Each same-direction run is driven in turn: the follower slows to a stop at the run's end
     (its rear axle within `goal_tolerance` of it along the path), and only when stopped
@@ -505,36 +536,33 @@ class PathFollower:
 
     def __init__(
         self,
-        params: BicycleParams | None = None,
+        params: BicycleParams,
+        config: ControlConfig,
         *,
         stanley: Stanley | None = None,
         speed_pid: PID | None = None,
         max_speed: float | None = None,
         max_reverse_speed: float | None = None,
-        max_lateral_accel: float = 1.5,
-        goal_decel: float = 1.0,
-        goal_accel: float = 1.0,
-        goal_tolerance: float = 0.1,
-        stop_speed: float = 0.05,
-        creep_speed: float = 0.3,
-        slow_for_steering: bool = True,
-        steer_window: float = 0.3,
-        align_at_start: bool = True,
-        steer_tolerance: float = 0.05,
-        window: int = 40,
     ) -> None:
-        if params is None:
-            params = BicycleParams()
         if not isinstance(params, BicycleParams):
             raise TypeError(f"params: expected a BicycleParams, got {type(params).__name__}")
-        self.params = params
+        if not isinstance(config, ControlConfig):
+            raise TypeError(f"config: expected a ControlConfig, got {type(config).__name__}")
+        self.params, self.config = params, config
         if stanley is None:
-            stanley = Stanley(max_steer=params.max_steer, wheelbase=params.wheelbase, window=window)
+            stanley = Stanley.from_config(params, config)
         if not isinstance(stanley, Stanley):
             raise TypeError(f"stanley: expected a Stanley, got {type(stanley).__name__}")
         self.stanley = stanley
         if speed_pid is None:
-            speed_pid = PID(3.0, 0.6, 0.0, -params.max_decel, params.max_accel, i_limit=1.0)
+            speed_pid = PID(
+                config.speed_kp,
+                config.speed_ki,
+                config.speed_kd,
+                -params.max_decel,
+                params.max_accel,
+                i_limit=config.speed_i_limit,
+            )
         if not isinstance(speed_pid, PID):
             raise TypeError(f"speed_pid: expected a PID, got {type(speed_pid).__name__}")
         self.speed_pid = speed_pid
@@ -547,19 +575,23 @@ class PathFollower:
         if max_reverse_speed is not None:
             v = _number("max_reverse_speed", max_reverse_speed, low=0.0, strict=True)
             self.max_reverse_speed = min(v, params.max_reverse_speed)
+        c = config
         self.max_lateral_accel = _number(
-            "max_lateral_accel", max_lateral_accel, low=0.0, strict=True
+            "max_lateral_accel", c.max_lateral_accel, low=0.0, strict=True
         )
-        self.goal_decel = _number("goal_decel", goal_decel, low=0.0, strict=True)
-        self.goal_accel = _number("goal_accel", goal_accel, low=0.0, strict=True)
-        self.steer_window = _number("steer_window", steer_window, low=0.0, strict=True)
-        self.goal_tolerance = _number("goal_tolerance", goal_tolerance, low=0.0, strict=True)
-        self.stop_speed = _number("stop_speed", stop_speed, low=0.0, strict=True)
-        self.creep_speed = _number("creep_speed", creep_speed, low=0.0, strict=True)
-        self.slow_for_steering = bool(slow_for_steering)
-        self.align_at_start = bool(align_at_start)
-        self.steer_tolerance = _number("steer_tolerance", steer_tolerance, low=0.0, strict=True)
-        self.window = _count("window", window, 1)
+        self.goal_decel = _number("goal_decel", c.goal_decel, low=0.0, strict=True)
+        self.goal_accel = _number("goal_accel", c.goal_accel, low=0.0, strict=True)
+        self.steer_window = _number("steer_window", c.steer_window, low=0.0, strict=True)
+        self.goal_tolerance = _number("goal_tolerance", c.goal_tolerance, low=0.0, strict=True)
+        self.stop_speed = _number("stop_speed", c.stop_speed, low=0.0, strict=True)
+        self.creep_speed = _number("creep_speed", c.creep_speed, low=0.0, strict=True)
+        self.slow_for_steering = bool(c.slow_for_steering)
+        self.align_at_start = bool(c.align_at_start)
+        self.steer_tolerance = _number("steer_tolerance", c.steer_tolerance, low=0.0, strict=True)
+        self.feedforward_lead = _number(
+            "feedforward_lead", c.feedforward_lead, low=0.0, strict=True
+        )
+        self.window = _count("window", c.window, 1)
         self._runs: list[FloatArray] = []
         self._offsets: list[int] = []
         self._profiles: list[FloatArray] = []
@@ -652,9 +684,9 @@ class PathFollower:
             self.speed_pid.reset()
         else:
             # The target where the rear axle is, and as feed-forward the acceleration that
-            # keeps to the profile over the next 0.2 m: v dv/ds = d(v^2 / 2)/ds.
+            # keeps to the profile over the next `feedforward_lead`: v dv/ds = d(v^2 / 2)/ds.
             target = self._target(rear.along)
-            lead = min(0.2, remaining - self.goal_tolerance)
+            lead = min(self.feedforward_lead, remaining - self.goal_tolerance)
             ff = 0.0
             if lead > 1e-3:
                 ff = (self._target(rear.along + lead) ** 2 - target**2) / (2.0 * lead)

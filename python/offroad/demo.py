@@ -19,7 +19,7 @@ from offroad.example import grid_image
 from offroad.navigation import Navigator, RunResult, Snapshot
 from offroad.perception.draw import annotate
 from offroad.perception.segmenters import make_segmenter
-from offroad.sim.world import Terrain, World, build
+from offroad.sim.world import Scenario, Terrain, World, build
 from offroad.stack import NavStack
 from offroad.vlm.specs import make_reasoner
 
@@ -46,7 +46,9 @@ class DemoOutputs:
     metrics: Path
 
 
-def world_image(world: World, track: np.ndarray | None = None, scen: object = None) -> np.ndarray:
+def world_image(
+    world: World, track: np.ndarray | None = None, scen: Scenario | None = None
+) -> np.ndarray:
     """The world from above, north up, as RGB: surfaces, hazards (dark red: rocks, trunks,
     water, ditches), the driven track (red), the start (yellow) and the goal (cyan)."""
     pal = np.zeros((256, 3), np.uint8)

@@ -1,7 +1,9 @@
 """From frames to the map: `Mapper` voxelises labelled point clouds into the occupancy grid,
 adds what the `GeometryCheck` finds (steps, walls and ditches the labels miss) and keeps the
 inflated planning grid D* Lite plans on; `inflated` grows obstacles by a radius, so that a
-planner for a point (D* Lite) keeps the clearance a vehicle needs."""
+planner for a point (D* Lite) keeps the clearance a vehicle needs. Ranges and thresholds are
+arguments; the closed loop's are in `offroad.config.NavConfig` (`map_range`, `obstacle_range`,
+`hazard_*`)."""
 
 from __future__ import annotations
 
@@ -51,12 +53,13 @@ class GeometryCheck:
     points spread over more than `max_spread` metres (a wall, a rock's side, a ditch's wall), or
     when its lowest point lies more than `max_step` above or below a neighbour's (a step, a
     ditch's rim or floor); hazards are grown by `grow` cells. Cells with fewer than
-    `min_points` points are not judged."""
+    `min_points` points are not judged. (The closed loop's values: `NavConfig.hazard_step`,
+    `hazard_spread`, `hazard_min_points`, `hazard_grow`.)"""
 
-    max_step: float = 0.2  # metres between 8-neighbours' lowest points
-    max_spread: float = 0.3  # metres between a cell's lowest and highest point
-    min_points: int = 2
-    grow: int = 2  # cells: hazards are grown by this many cells each way
+    max_step: float  # metres between 8-neighbours' lowest points
+    max_spread: float  # metres between a cell's lowest and highest point
+    min_points: int
+    grow: int  # cells: hazards are grown by this many cells each way
 
     def __post_init__(self) -> None:
         for name in ("max_step", "max_spread"):
@@ -106,14 +109,15 @@ class Mapper:
     obstacles grown by `inflate` metres (half the vehicle's width), which D* Lite plans on and
     which `refresh_planning` brings up to date in place, returning the cells that changed: all
     a D* Lite built on it needs. `keep` cells (around the vehicle, the goal) are never grown
-    over."""
+    over. `geometry` (or None: no geometric check) adds hazards; `map_range` and
+    `obstacle_range` (default: `map_range`) bound what is mapped (see `add_frame`)."""
 
     def __init__(
         self,
         grid: OccupancyGrid,
         inflate: float,
-        geometry: GeometryCheck | None = None,
-        map_range: float = 25.0,
+        geometry: GeometryCheck | None,
+        map_range: float,
         obstacle_range: float | None = None,
     ):
         for name, v in (("map_range", map_range), ("obstacle_range", obstacle_range)):

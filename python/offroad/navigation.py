@@ -16,9 +16,10 @@ frame with no points, leaves the last good map and mask in place; the vehicle sl
 `fault_slowdown` of its speed and stops if the fault lasts `fault_stop_after` seconds, and
 goes on when perception recovers. No global path, or no local trajectory that is still clear,
 stops the vehicle until one appears. A run
-ends when the goal is reached, the vehicle touches a hazard (rock, trunk, water, ditch), it
-does not move for `stall_time` or get nearer the goal for `detour_time`, or `max_time`
-passes. Each stage's time is recorded.
+ends when the goal is reached, the vehicle touches a hazard (rock, trunk, water, ditch) or
+comes within `world_margin` of the world's edge, it does not move for `stall_time` or get
+nearer the goal for `detour_time`, or `max_time` passes. Each stage's time is recorded. (The
+names are `offroad.config.NavConfig`'s fields.)
 """
 
 from __future__ import annotations
@@ -31,11 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from offroad.config import NavConfig, PerceptionConfig
+from offroad.config import ControlConfig, NavConfig, PerceptionConfig
 from offroad.perception.segmenters import Segmenter
 from offroad.perception.tracking import Propagator
 from offroad.planner import VehicleParams
-from offroad.sim.camera import CameraParams, render
+from offroad.sim.camera import Camera, CameraParams
 from offroad.sim.world import Scenario, World
 from offroad.stack import Fault, NavStack, PerceptionFault, Snapshot
 from offroad.vehicle import footprint_at, step
@@ -116,6 +117,7 @@ class Navigator(NavStack):
         camera: CameraParams | None = None,
         vehicle: VehicleParams | None = None,
         perception: PerceptionConfig | None = None,
+        control: ControlConfig | None = None,
         propagator: Propagator | None = None,
         seed: int = 0,
         record_every: int = 0,
@@ -129,12 +131,14 @@ class Navigator(NavStack):
             config=config,
             vehicle=vehicle,
             perception=perception,
+            control=control,
             propagator=propagator,
             record_every=record_every,
             on_snapshot=on_snapshot,
         )
         self.world, self.scenario = world, scenario
         self.camera = camera or CameraParams()
+        self._camera = Camera(self.camera)
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.distance = 0.0
@@ -147,7 +151,7 @@ class Navigator(NavStack):
     def perceive(self) -> None:
         """One perception tick: render the camera at the vehicle's pose, then the stack's."""
         t0 = time.perf_counter()
-        frame = render(self.world, self.state.pose, self.camera, self.rng)
+        frame = self._camera.render(self.world, self.state.pose, self.rng)
         self._timed("render", t0)
         self.perceive_frame(frame)
 
@@ -192,7 +196,7 @@ class Navigator(NavStack):
             self.outcome = (True, "reached the goal")
         elif self._hazard_hit():
             self.outcome = (False, f"hit a hazard at ({self.state.x:.1f}, {self.state.y:.1f})")
-        elif not self.world.inside(self.state.x, self.state.y, 1.0):
+        elif not self.world.inside(self.state.x, self.state.y, cfg.world_margin):
             self.outcome = (False, "left the world")
         elif self.t >= cfg.max_time:
             self.outcome = (False, f"time limit ({cfg.max_time:g} s)")

@@ -12,7 +12,8 @@ the vehicle's pose into the drivable mask, the map, the global path and the loca
 trajectory. Faults never raise: a reasoner that raises, times out or finds nothing, or a frame
 with no points, leaves the last good map and mask in place and is recorded (`faults`); the
 speed limit drops to `fault_slowdown` of cruise, and to 0 after `fault_stop_after` seconds.
-Each stage's time is recorded in `stage_seconds`.
+Each stage's time is recorded in `stage_seconds`. Every tunable comes from the configuration it
+is built with (`offroad.config`: `NavConfig`, `PerceptionConfig`, `ControlConfig`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
-from offroad.config import GridConfig, NavConfig, PerceptionConfig
+from offroad.config import ControlConfig, GridConfig, NavConfig, PerceptionConfig
 from offroad.control import PathFollower
 from offroad.mapping import GeometryCheck, Mapper
 from offroad.perception.pipeline import Segmentation, segment_frame
@@ -100,8 +101,9 @@ class Snapshot:
 class NavStack:
     """Perception, mapping and planning for a vehicle at `start` (x, y, heading: rear axle,
     map frame) bound for `goal` (x, y), with `segmenter` and `reasoner` (see the module's
-    text), on a grid whose corner is `grid_origin`. Every `record_every`-th perception tick (0:
-    none) is handed to `on_snapshot`."""
+    text), on a grid whose corner is `grid_origin`. `config`, `perception` and `control` (the
+    path follower's) default to `offroad.config`'s defaults; `vehicle` to `VehicleParams()`.
+    Every `record_every`-th perception tick (0: none) is handed to `on_snapshot`."""
 
     def __init__(
         self,
@@ -113,6 +115,7 @@ class NavStack:
         config: NavConfig | None = None,
         vehicle: VehicleParams | None = None,
         perception: PerceptionConfig | None = None,
+        control: ControlConfig | None = None,
         propagator: Propagator | None = None,
         record_every: int = 0,
         on_snapshot: Callable[[NavStack, Snapshot], None] | None = None,
@@ -122,20 +125,29 @@ class NavStack:
         self.config = cfg = config or NavConfig()
         self.vehicle = vehicle or VehicleParams()
         self.perception = perception or PerceptionConfig()
+        self.control = control or ControlConfig()
         self.record_every = record_every
         self.goal = (float(goal[0]), float(goal[1]))
         self.bicycle = BicycleParams.from_vehicle(
             self.vehicle, dt=cfg.dt, max_speed=cfg.cruise_speed
         )
         self.grid = GridConfig(update=cfg.map_update, p_miss=cfg.map_p_miss).new_grid(grid_origin)
+        geometry = GeometryCheck(
+            max_step=cfg.hazard_step,
+            max_spread=cfg.hazard_spread,
+            min_points=cfg.hazard_min_points,
+            grow=cfg.hazard_grow,
+        )
         self.mapper = Mapper(
             self.grid,
             self.vehicle.width / 2,
-            GeometryCheck() if cfg.geometry else None,
+            geometry if cfg.geometry else None,
             cfg.map_range,
             cfg.obstacle_range,
         )
-        self.tracker = self._new_tracker(propagator or make_propagator("classical", segmenter))
+        self.tracker = self._new_tracker(
+            propagator or make_propagator("classical", segmenter, flow_width=cfg.track_flow_width)
+        )
         # Hybrid A* plans with a little less steering than the vehicle has, leaving the
         # controller room to correct (see `offroad.control.PathFollower`).
         # Its footprint is grown by `plan_margin` on every side, for the cells' quantisation
@@ -152,7 +164,7 @@ class NavStack:
             planned,
             time_limit=cfg.local_time_limit,
             obstacle_weight=cfg.obstacle_weight,
-            obstacle_distance=1.0,
+            obstacle_distance=cfg.obstacle_distance,
         )
         # When that finds nothing and the vehicle has stopped (a turn in a tight spot, say):
         # the footprint without the margin, and a longer search.
@@ -160,18 +172,23 @@ class NavStack:
             v.wheelbase, min(v.max_steer, cfg.plan_steer), v.length, v.width, v.rear_overhang
         )
         self.tight_planner = HybridAStar(
-            exact, time_limit=cfg.tight_time_limit, obstacle_weight=cfg.obstacle_weight
+            exact,
+            time_limit=cfg.tight_time_limit,
+            obstacle_weight=cfg.obstacle_weight,
+            obstacle_distance=cfg.obstacle_distance,
         )
         # For plans that would back into ground never seen: never-observed cells are obstacles.
         self.seen_planner = HybridAStar(
             planned,
             time_limit=cfg.local_time_limit,
             obstacle_weight=cfg.obstacle_weight,
+            obstacle_distance=cfg.obstacle_distance,
             unknown_is_obstacle=True,
         )
-        self.follower = PathFollower(self.bicycle)
+        self.follower = PathFollower(self.bicycle, self.control)
         self.state = VehicleState(*start, speed=0.0, steer=0.0)
-        self.goal_cell = tuple(int(v) for v in self.grid.world_to_cells(np.array([self.goal]))[0])
+        gx, gy = self.grid.world_to_cells(np.array([self.goal]))[0]
+        self.goal_cell = (int(gx), int(gy))
         self.dstar: DStarLite | None = None
         self.global_path: np.ndarray | None = None
         self.trajectory: np.ndarray | None = None
@@ -196,13 +213,16 @@ class NavStack:
         self._local_failed_at = -math.inf
         self.reasoner_calls = 0
         self._footprint = footprint_points(self.vehicle)
-        self._fine_footprint = footprint_points(self.vehicle, spacing=0.1)
+        self._fine_footprint = footprint_points(self.vehicle, spacing=cfg.footprint_spacing)
 
     def _new_tracker(self, propagator: Propagator) -> DrivableTracker:
+        cfg = self.config
         return DrivableTracker(
             propagator,
             reset_every=self.perception.tracker_reset,
-            min_agreement=self.config.track_agreement,
+            min_area=cfg.track_min_area,
+            min_fraction=cfg.track_min_fraction,
+            min_agreement=cfg.track_agreement,
         )
 
     def goal_distance(self) -> float:
@@ -403,6 +423,7 @@ class NavStack:
     def plan(self) -> None:
         """Repairs the global path (D* Lite on the planning grid) and plans the local trajectory
         along it (Hybrid A* on the map)."""
+        cfg = self.config
         t0 = time.perf_counter()
         start = self.centre_cell()
         changed = self.mapper.refresh_planning(self._keep())
@@ -426,21 +447,21 @@ class NavStack:
         if self._keep_trajectory():
             self._timed("local", t0)
             return
-        if self.trajectory is None and self.t - self._local_failed_at < self.config.local_retry:
+        if self.trajectory is None and self.t - self._local_failed_at < cfg.local_retry:
             # The last search failed a moment ago on much the same map: wait, stopped.
             self._timed("local", t0)
             return
         try:
             try:
                 local = self.local_planner.plan_along(
-                    self.grid, self.state.pose, self.global_path, window=self.config.local_window
+                    self.grid, self.state.pose, self.global_path, window=cfg.local_window
                 )
             except NoPathError as e:
                 if e.reason != "start_in_collision":
                     raise
                 # The margin around the vehicle touches an obstacle: plan without it.
                 local = self.tight_planner.plan_along(
-                    self.grid, self.state.pose, self.global_path, window=self.config.local_window
+                    self.grid, self.state.pose, self.global_path, window=cfg.local_window
                 )
             self.trajectory = local.trajectory
             self._trajectory_t = self.t
@@ -451,14 +472,17 @@ class NavStack:
             self._fault("no local plan", str(e))
             if not self._still_clear(self.trajectory):
                 self.trajectory = None
-                if abs(self.state.speed) < 0.1 and self.t - self._tight_at >= 2.0:
-                    self._tight_at = self.t  # at most every 2 s: it is a long search
+                if (
+                    abs(self.state.speed) < cfg.stopped_speed
+                    and self.t - self._tight_at >= cfg.tight_retry
+                ):
+                    self._tight_at = self.t  # at most every `tight_retry`: a long search
                     try:
                         self.trajectory = self.tight_planner.plan_along(
                             self._unstuck_grid(),
                             self.state.pose,
                             self.global_path,
-                            self.config.local_window,
+                            cfg.local_window,
                         ).trajectory
                         self._trajectory_t = self.t
                     except NoPathError as e2:
@@ -469,7 +493,7 @@ class NavStack:
             self.trajectory = None
             try:
                 self.trajectory = self.seen_planner.plan_along(
-                    self.grid, self.state.pose, self.global_path, self.config.local_window
+                    self.grid, self.state.pose, self.global_path, cfg.local_window
                 ).trajectory
                 self._trajectory_t = self.t
             except NoPathError as e3:
@@ -484,22 +508,24 @@ class NavStack:
 
     def _committed(self, cells: np.ndarray, cost: float, start: tuple[int, int]) -> np.ndarray:
         """The global path to follow: the previous one from the point nearest the vehicle on,
-        while none of its cells is occupied and it is at most `replan_margin` (a fraction) plus
-        2 m longer than the new plan's `cost`; else the new plan `cells`. Noisy frames keep
-        changing the map, and a path that flips between two ways round costs more than either."""
+        while it passes within `replan_reach` cells of the vehicle, none of its cells is
+        occupied and it is at most `replan_margin` (a fraction) plus `replan_slack` metres
+        longer than the new plan's `cost`; else the new plan `cells`. Noisy frames keep changing
+        the map, and a path that flips between two ways round costs more than either."""
+        cfg = self.config
         old = self.global_path
         if old is None or len(old) < 2:
             return cells
         d = np.abs(old - np.array(start)).max(axis=1)
         k = int(np.argmin(d))
-        if d[k] > 3:
+        if d[k] > cfg.replan_reach:
             return cells
         rest = old[k:]
         if (self.mapper.planning.to_array()[rest[:, 1], rest[:, 0]] == OCCUPIED).any():
             return cells
         s = self.grid.cell_size
         length = float(np.hypot(*np.diff(rest, axis=0).T).sum()) * s
-        if length > cost * (1.0 + self.config.replan_margin) + 2.0:
+        if length > cost * (1.0 + cfg.replan_margin) + cfg.replan_slack:
             return cells
         return rest
 
@@ -518,16 +544,17 @@ class NavStack:
             self.grid.set_cells(cells, FREE)
 
     def _unstuck_grid(self) -> OccupancyGrid:
-        """A copy of the map with the cells within 0.1 m of the vehicle's footprint free, but
-        for the geometric check's hazards, for the tight planner to find a way out from where
-        the vehicle stands (labels, and the margin hazards are grown by, can overlap a vehicle
-        that stands clear of everything)."""
+        """A copy of the map with the cells within `unstuck_clearance` of the vehicle's
+        footprint free, but for the geometric check's hazards, for the tight planner to find a
+        way out from where the vehicle stands (labels, and the margin hazards are grown by, can
+        overlap a vehicle that stands clear of everything)."""
         cells = self.grid.to_array()
-        v = self.vehicle
+        v, c = self.vehicle, self.config.unstuck_clearance
         grown = VehicleParams(
-            v.wheelbase, v.max_steer, v.length + 0.2, v.width + 0.2, v.rear_overhang + 0.1
+            v.wheelbase, v.max_steer, v.length + 2 * c, v.width + 2 * c, v.rear_overhang + c
         )
-        xy = footprint_at(self.state.pose, footprint_points(grown, spacing=0.1))
+        spacing = self.config.footprint_spacing
+        xy = footprint_at(self.state.pose, footprint_points(grown, spacing=spacing))
         under = self.grid.world_to_cells(xy)
         under = under[self.grid.contains(under)]
         # The geometric check's own hazards stay: a plan out must not run through a trunk.
@@ -563,8 +590,9 @@ class NavStack:
 
     def _keep_trajectory(self) -> bool:
         """Whether to go on with the current local trajectory instead of planning anew: it is
-        still clear, and either it is a manoeuvre (it changes direction) not yet done, or it
-        is younger than `local_max_age` with more than `local_keep_remaining` metres to go.
+        still clear, and either it is a manoeuvre (it changes direction) with more than
+        `manoeuvre_keep_remaining` metres to go, or it is younger than `local_max_age` with
+        more than `local_keep_remaining` metres to go.
         Replanning every tick makes a vehicle dither between manoeuvres that each start with a
         different nudge."""
         tr, cfg = self.trajectory, self.config
@@ -575,7 +603,7 @@ class NavStack:
         remaining = (
             float(np.hypot(*np.diff(tr[k:, :2], axis=0).T).sum()) if k < len(tr) - 1 else 0.0
         )
-        if len(np.unique(tr[:, 3])) > 1 and remaining > 0.5:
+        if len(np.unique(tr[:, 3])) > 1 and remaining > cfg.manoeuvre_keep_remaining:
             return True
         return (
             self.t - self._trajectory_t < cfg.local_max_age and remaining > cfg.local_keep_remaining
@@ -583,11 +611,11 @@ class NavStack:
 
     def _still_clear(self, trajectory: np.ndarray | None) -> bool:
         """Whether the rest of `trajectory` (from the pose nearest the vehicle) is still
-        collision-free on the map."""
+        collision-free on the map, checked at every `clear_check_stride`-th pose."""
         if trajectory is None or len(trajectory) < 2:
             return False
         d = np.hypot(trajectory[:, 0] - self.state.x, trajectory[:, 1] - self.state.y)
-        rest = trajectory[int(np.argmin(d)) :: 5]
+        rest = trajectory[int(np.argmin(d)) :: self.config.clear_check_stride]
         return len(rest) > 1 and not any(
             self.tight_planner.collides(self.grid, p[:3]) for p in rest
         )

@@ -19,13 +19,14 @@ empty answer and 0 for any other.
 An image's score for a (model, combination) is the mean over its repeats; the table gives the
 total over the images, out of their number (the paper's first table). Per model, at its best
 combination, it also gives the mIoU of the answers and the mean inference time (the second).
-The segmentation is computed once per image, with the pipeline's defaults. Rows are kept in
-`OUT/rows.jsonl` as they finish (a rerun resumes) and the reports go to `OUT/prompts.md`,
-`.json` and `.csv`.
+Each image is one task: it is segmented once, with the pipeline's defaults, and every
+combination not yet done is asked about it. Rows are kept in `OUT/rows.jsonl` as each image
+finishes (a rerun resumes) and the reports go to `OUT/prompts.md`, `.json` and `.csv`.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import asdict, dataclass, field
@@ -35,7 +36,7 @@ import numpy as np
 
 from offroad.eval.datasets import Dataset, Sample, open_dataset
 from offroad.eval.records import RunLog, markdown_table
-from offroad.eval.seg import segmenter_for
+from offroad.eval.seg import Segmenters
 from offroad.files import write_atomic, write_csv, write_json
 from offroad.perception.masks import Regions, iou
 from offroad.perception.pipeline import Segmentation, segment_frame
@@ -57,7 +58,7 @@ def column_title(name: str) -> str:
     return f"{fmt[:4]} {kind.upper()} {SHORT[design]}"
 
 
-def drivable_masks(regions: Regions, truth: np.ndarray, majority: float = 0.5) -> set[int]:
+def drivable_masks(regions: Regions, truth: np.ndarray, majority: float) -> set[int]:
     """The ids of the masks more than `majority` of whose pixels are drivable in `truth`."""
     out = set()
     for i, m in zip(regions.ids, regions.masks, strict=True):
@@ -68,14 +69,11 @@ def drivable_masks(regions: Regions, truth: np.ndarray, majority: float = 0.5) -
 
 
 def score(
-    ids: Sequence[int],
-    regions: Regions,
-    truth: np.ndarray,
-    majority: float = 0.5,
-    coverage: float = 0.5,
+    ids: Sequence[int], regions: Regions, truth: np.ndarray, majority: float, coverage: float
 ) -> float:
     """The paper's score of an answer naming `ids` among `regions`, against the drivable
-    ground truth `truth` (see the module's text)."""
+    ground truth `truth`, with the thresholds `majority` and `coverage` (see the module's text;
+    `StudySettings` holds the study's)."""
     named = {int(i) for i in ids}
     all_ids = {int(i) for i in regions.ids}
     drivable = drivable_masks(regions, truth, majority)
@@ -89,7 +87,7 @@ def score(
     else:
         rows = [j for j, i in enumerate(regions.ids) if int(i) in good]
         union = np.logical_or.reduce(regions.masks[rows])
-        enough = np.count_nonzero(union & truth) >= coverage * np.count_nonzero(truth)
+        enough = bool(np.count_nonzero(union & truth) >= coverage * np.count_nonzero(truth))
     if not enough:
         return 0.0
     return 1.0 if not bad else 0.5
@@ -149,45 +147,49 @@ class StudyRow:
 
 @dataclass(frozen=True)
 class StudyTask:
+    """One image and the (model, prompt) combinations still to ask about it, in order."""
+
     dataset: Dataset
     sample: Sample
     settings: StudySettings
-    model: str
-    prompt: str
-    # A reasoner object instead of the spec `model` (in this process only, e.g. for tests).
-    reasoner: Reasoner | None = None
+    combinations: tuple[tuple[str, str], ...]
+    # Reasoner objects instead of some model specs (in this process only, e.g. for tests).
+    reasoners: dict[str, Reasoner] = field(default_factory=dict)
 
 
-_SEGMENTED: dict[tuple[str, str, str], tuple[Segmentation, np.ndarray, np.ndarray]] = {}
+def run_image(task: StudyTask, segmenters: Segmenters) -> list[StudyRow]:
+    """The task's image, segmented once (the segmenter from `segmenters`), and each of its
+    combinations on it."""
+    frame = task.dataset.load(task.sample)
+    seg = segment_frame(segmenters(task.settings.segmenter), frame.image)
+    return [
+        run_combination(task, seg, frame.image, frame.drivable, model, prompt)
+        for model, prompt in task.combinations
+    ]
 
 
-def _segmented(task: StudyTask) -> tuple[Segmentation, np.ndarray, np.ndarray]:
-    """The image's segmentation, image and truth, computed once per process (the last image
-    only: tasks come image by image)."""
-    key = (task.settings.segmenter, str(task.dataset.root), task.sample.name)
-    if key not in _SEGMENTED:
-        _SEGMENTED.clear()
-        frame = task.dataset.load(task.sample)
-        seg = segment_frame(segmenter_for(task.settings.segmenter), frame.image)
-        _SEGMENTED[key] = (seg, frame.image, frame.drivable)
-    return _SEGMENTED[key]
-
-
-def run_combination(task: StudyTask) -> StudyRow:
-    """One model and prompt on one image, `repeats` times."""
+def run_combination(
+    task: StudyTask,
+    seg: Segmentation,
+    image: np.ndarray,
+    truth: np.ndarray,
+    model: str,
+    prompt: str,
+) -> StudyRow:
+    """One model and prompt on the task's image (`seg` its segmentation, `truth` its drivable
+    ground truth), `repeats` times."""
     s = task.settings
-    seg, image, truth = _segmented(task)
-    reasoner = task.reasoner if task.reasoner is not None else make_reasoner(task.model)
+    reasoner = task.reasoners[model] if model in task.reasoners else make_reasoner(model)
     scores, ious, seconds, ids, failures = [], [], [], [], []
     for _ in range(s.repeats):
         t = time.perf_counter()
-        a = ask(reasoner, image, seg, task.prompt, task=s.task, labels=truth)
+        a = ask(reasoner, image, seg, prompt, task=s.task, labels=truth)
         seconds.append(time.perf_counter() - t)
         scores.append(score(a.ids, seg.regions, truth, s.majority, s.coverage))
         ious.append(iou(a.mask, truth))
         ids.append([int(i) for i in a.ids])
         failures.append(a.failure)
-    return StudyRow(task.model, task.prompt, task.sample.name, scores, ious, seconds, ids, failures)
+    return StudyRow(model, prompt, task.sample.name, scores, ious, seconds, ids, failures)
 
 
 @dataclass(frozen=True)
@@ -257,25 +259,33 @@ def evaluate(
     dataset = open_dataset(settings.dataset, settings.root, settings.drivable)
     samples = dataset.samples()[:limit]
     log = RunLog(out / "rows.jsonl", asdict(settings), fresh)
-    every = [
-        StudyTask(dataset, sample, settings, model, p, (reasoners or {}).get(model))
-        for sample in samples
-        for model in settings.reasoners
-        for p in settings.prompts
-    ]
-    todo = [t for t in every if f"{t.model}|{t.prompt}|{t.sample.name}" not in log.done]
+    combinations = [(m, p) for m in settings.reasoners for p in settings.prompts]
+    tasks = []
+    for sample in samples:
+        left = tuple(
+            (m, p) for m, p in combinations if f"{m}|{p}|{sample.name}" not in log.done
+        )
+        if left:
+            tasks.append(StudyTask(dataset, sample, settings, left, reasoners or {}))
+    total = len(samples) * len(combinations)
     if on_start is not None:
-        on_start(len(every), len(every) - len(todo))
+        on_start(total, total - sum(len(t.combinations) for t in tasks))
 
-    def done(_: int, row: StudyRow) -> None:
-        log.add(row.key, asdict(row))
-        if on_row is not None:
-            on_row(row)
+    def done(_: int, rows: list[StudyRow]) -> None:
+        for row in rows:
+            log.add(row.key, asdict(row))
+            if on_row is not None:
+                on_row(row)
 
     from offroad.parallel import run_tasks
 
-    run_tasks(run_combination, todo, workers=workers, ray=ray, on_done=done)
-    rows = [StudyRow(**log.done[f"{t.model}|{t.prompt}|{t.sample.name}"]) for t in every]
+    run = functools.partial(run_image, segmenters=Segmenters())
+    run_tasks(run, tasks, workers=workers, ray=ray, on_done=done)
+    rows = [
+        StudyRow(**log.done[f"{m}|{p}|{sample.name}"])
+        for sample in samples
+        for m, p in combinations
+    ]
     report = StudyReport(settings, rows, tabulate(settings, rows))
     write_reports(report, out)
     return report

@@ -14,11 +14,13 @@ as `Query.labels` (which the oracle and best-union read and a VLM never sees), s
 are the same whichever process or machine computes them.
 
 A run keeps its rows in `OUT/rows.jsonl` as they finish; rerunning with the same settings and
-`--out` resumes it. The reports go to `OUT/seg.md`, `OUT/seg.json` and `OUT/seg.csv`.
+`--out` resumes it. The reports go to `OUT/seg.md`, `OUT/seg.json` and `OUT/seg.csv`. A run
+builds each segmenter once (`Segmenters`; once per task in worker processes).
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -84,14 +86,21 @@ class Task:
     save_masks: str | None
 
 
-_SEGMENTERS: dict[str, Segmenter] = {}
+class Segmenters:
+    """The segmenters of one evaluation run, one per spec, each built when first asked for
+    (SAM2 loads its weights once): `segmenters(spec)`. A copy sent to a worker process starts
+    empty (segmenters do not travel), so there each task builds its own."""
 
+    def __init__(self) -> None:
+        self._built: dict[str, Segmenter] = {}
 
-def segmenter_for(spec: str) -> Segmenter:
-    """One segmenter per spec and process (SAM2 loads its weights once)."""
-    if spec not in _SEGMENTERS:
-        _SEGMENTERS[spec] = make_segmenter(spec)
-    return _SEGMENTERS[spec]
+    def __call__(self, spec: str) -> Segmenter:
+        if spec not in self._built:
+            self._built[spec] = make_segmenter(spec)
+        return self._built[spec]
+
+    def __reduce__(self) -> tuple[type[Segmenters], tuple[()]]:
+        return (Segmenters, ())
 
 
 def confusion(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int, int, int]:
@@ -106,13 +115,13 @@ def iou_of(tp: int, fp: int, fn: int) -> float:
     return tp / (tp + fp + fn) if tp + fp + fn else 1.0
 
 
-def run_image(task: Task) -> Row:
-    """One image through segmentation and the reasoner (`best_of` times); saves the kept mask
-    under `save_masks` when asked."""
+def run_image(task: Task, segmenters: Segmenters) -> Row:
+    """One image through segmentation (the segmenter from `segmenters`) and the reasoner
+    (`best_of` times); saves the kept mask under `save_masks` when asked."""
     s = task.settings
     frame = task.dataset.load(task.sample)
     t = time.perf_counter()
-    segmentation: Segmentation = segment_frame(segmenter_for(s.segmenter), frame.image)
+    segmentation: Segmentation = segment_frame(segmenters(s.segmenter), frame.image)
     segment_s = time.perf_counter() - t
     reasoner = make_reasoner(s.reasoner)
     best: tuple[float, Any, tuple[int, int, int, int], float] | None = None
@@ -225,7 +234,8 @@ def evaluate(
 
     from offroad.parallel import run_tasks
 
-    run_tasks(run_image, tasks, workers=workers, ray=ray, on_done=done)
+    run = functools.partial(run_image, segmenters=Segmenters())
+    run_tasks(run, tasks, workers=workers, ray=ray, on_done=done)
     rows = [Row(**log.done[s.name]) for s in samples]
     report = Report(settings, rows, summarize(rows, settings.best_of), len(samples) - len(todo))
     write_reports(report, out)

@@ -43,8 +43,8 @@ def bounds(regions: Regions, drivable: np.ndarray) -> Bounds:
     _, single = best_single(m, drivable)
     best3 = single
     for r in (2, 3):
-        for c in itertools.combinations(range(k), r):
-            c = list(c)
+        for combination in itertools.combinations(range(k), r):
+            c = list(combination)
             if o.disjoint:
                 best3 = max(best3, o.ratio(o.inside[c].sum(), o.area[c].sum()))
             else:

@@ -1,9 +1,10 @@
 """Mask post-processing as in the paper: merge masks while their IoU is at least `tau_iou`,
 drop masks smaller than `tau_area`, and number the survivors at their centres.
 
-`tau_area` is given for a reference frame of `REFERENCE_AREA` pixels (the paper's 10000 px on a
-1280 x 720 frame, ORFD's size) and scaled with the image's area (`scaled_area_threshold`), so
-that the same fraction of the view (1.09 %) is kept on any image.
+The thresholds and the first number are arguments (`offroad.config.PerceptionConfig` holds the
+pipeline's: the paper's IoU 0.5 and 10000 px). `tau_area` is given for a reference frame of
+`REFERENCE_AREA` pixels (1280 x 720, ORFD's size) and scaled with the image's area
+(`scaled_area_threshold`), so that the same fraction of the view (1.09 %) is kept on any image.
 """
 
 from __future__ import annotations
@@ -13,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from offroad.config import PerceptionConfig
+
 REFERENCE_AREA = 1280 * 720  # pixels of the frame the paper's area threshold is given for
-TAU_AREA = 10_000  # pixels at REFERENCE_AREA
-TAU_IOU = 0.5
 
 
 @functools.lru_cache(maxsize=4)
@@ -27,8 +28,11 @@ def _pixel_coordinates(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     return xs, ys
 
 
-def scaled_area_threshold(height: int, width: int, tau_area: float = TAU_AREA) -> float:
-    """The paper's area threshold scaled from a 1280 x 720 frame to a `height` x `width` one."""
+def scaled_area_threshold(
+    height: int, width: int, tau_area: float = PerceptionConfig.tau_area
+) -> float:
+    """The area threshold `tau_area` (pixels of a 1280 x 720 frame; by default the pipeline's,
+    the paper's 10000) scaled to a `height` x `width` frame."""
     return tau_area * (height * width) / REFERENCE_AREA
 
 
@@ -70,7 +74,7 @@ def _check_masks(masks: object, arg: str = "masks") -> np.ndarray:
     return masks
 
 
-def merge_by_iou(masks: np.ndarray, tau_iou: float = TAU_IOU) -> np.ndarray:
+def merge_by_iou(masks: np.ndarray, tau_iou: float) -> np.ndarray:
     """Merges masks with OR, again and again, while some pair has IoU >= `tau_iou` (the pair
     with the highest IoU first); returns the (K', H, W) result in first-seen order (identical
     masks merge first; empty masks are left out).
@@ -155,19 +159,12 @@ def anchor(mask: np.ndarray) -> tuple[int, int]:
     return int(xs[k]), int(ys[k])
 
 
-def postprocess(
-    masks: np.ndarray,
-    tau_iou: float = TAU_IOU,
-    tau_area: float | None = None,
-    first_id: int = 1,
-) -> Regions:
-    """The paper's post-processing: merge by IoU, drop masks below the area threshold (default:
-    the paper's, scaled to the image), number the rest from `first_id`, ordered top to bottom
-    and left to right by anchor (rows of a tenth of the image height)."""
+def postprocess(masks: np.ndarray, tau_iou: float, tau_area: float, first_id: int) -> Regions:
+    """The paper's post-processing: merge by IoU (`tau_iou`), drop masks below `tau_area`
+    pixels (of this image: see `scaled_area_threshold`), number the rest from `first_id`,
+    ordered top to bottom and left to right by anchor (rows of a tenth of the image height)."""
     masks = _check_masks(masks)
     h, w = masks.shape[1:]
-    if tau_area is None:
-        tau_area = scaled_area_threshold(h, w)
     if not (np.isfinite(tau_area) and tau_area >= 0):
         raise ValueError(f"tau_area: expected a non-negative number of pixels, got {tau_area!r}")
     if not isinstance(first_id, int | np.integer) or isinstance(first_id, bool):
@@ -186,20 +183,16 @@ def postprocess(
 
 
 def postprocess_partition(
-    labels: np.ndarray,
-    under: np.ndarray,
-    tau_area: float | None = None,
-    first_id: int = 1,
+    labels: np.ndarray, under: np.ndarray, tau_area: float, first_id: int
 ) -> Regions:
     """`postprocess` for masks that are segments of one partition: prompt i's mask is
     `labels == under[i]`. Distinct segments never overlap (IoU 0), so merging only joins
-    prompts in the same segment, and everything is computed from the label image: the same
-    `Regions` as `postprocess(labels[None] == under[:, None, None], tau_area=...)`, much faster."""
+    prompts in the same segment (whatever `tau_iou`), and everything is computed from the label
+    image: the same `Regions` as `postprocess(labels[None] == under[:, None, None], tau_iou,
+    tau_area, first_id)`, much faster."""
     if not isinstance(labels, np.ndarray) or labels.ndim != 2 or labels.dtype.kind not in "iu":
         raise TypeError("labels: expected an (H, W) integer numpy array")
     h, w = labels.shape
-    if tau_area is None:
-        tau_area = scaled_area_threshold(h, w)
     if not (np.isfinite(tau_area) and tau_area >= 0):
         raise ValueError(f"tau_area: expected a non-negative number of pixels, got {tau_area!r}")
     flat = labels.ravel()

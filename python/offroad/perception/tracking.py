@@ -4,6 +4,9 @@ is lost.
 A `Propagator` carries a mask from one frame to the next (classical: dense optical flow, snapped
 to the new frame's segments; SAM2: the video predictor's memory, fed one frame at a time).
 `DrivableTracker` decides when the reasoner must be asked (see its docstring for "lost").
+Their tunables (the flow's working width, when a track counts as lost, how often the memory is
+cleared) are arguments; the closed loop takes them from `offroad.config` (`NavConfig.track_*`,
+`PerceptionConfig.tracker_reset`).
 """
 
 from __future__ import annotations
@@ -33,12 +36,13 @@ class Propagator(Protocol):
 
 class FlowPropagator:
     """The classical propagator: dense optical flow (Farneback) from the new frame back to the
-    previous one, on a copy `work_width` pixels wide, pulls the previous mask onto the new
-    frame; with a `segmenter` that offers `labels(image)` (the classical one), the result is then
-    snapped to the new frame's segments: a segment is in when at least half of it is covered.
-    Its memory is the previous frame and mask."""
+    previous one, on a copy `work_width` pixels wide (`NavConfig.track_flow_width` in the
+    closed loop), pulls the previous mask onto the new frame; with a `segmenter` that offers
+    `labels(image)` (the classical one), the result is then snapped to the new frame's
+    segments: a segment is in when at least half of it is covered. Its memory is the previous
+    frame and mask."""
 
-    def __init__(self, segmenter: object | None = None, work_width: int = 320):
+    def __init__(self, segmenter: object | None = None, *, work_width: int):
         if not isinstance(work_width, int) or work_width < 16:
             raise ValueError(f"work_width: expected at least 16 pixels, got {work_width!r}")
         self.segmenter = segmenter
@@ -125,21 +129,23 @@ class DrivableTracker:
     `update(image, ask)` returns the frame's drivable mask. `ask(image)` (the reasoner: segment,
     prompt the VLM, take the union of its answer) is called on the first frame and whenever the
     track is lost; otherwise the mask comes from the `propagator`. Every `reset_every` frames
-    (the paper's 20) the propagator's memory is cleared and restarted from the current mask,
-    without asking. The track is lost when
+    (`PerceptionConfig.tracker_reset`, the paper's 20) the propagator's memory is cleared and
+    restarted from the current mask, without asking. The track is lost when
     - the carried mask's area falls below `min_area` times its area when last asked or reset
       (the area collapsed, e.g. the view turned), or below `min_fraction` of the image; or
     - the propagator reports an `agreement` (the carried mask against the new frame's segments,
       IoU) below `min_agreement`: the mask no longer matches what the frame shows.
-    `frames` and `reasoner_calls` count what happened."""
+    (The closed loop's values: `NavConfig.track_min_area`, `track_min_fraction` and
+    `track_agreement`.) `frames` and `reasoner_calls` count what happened."""
 
     def __init__(
         self,
         propagator: Propagator,
-        reset_every: int = 20,
-        min_area: float = 0.5,
-        min_fraction: float = 0.005,
-        min_agreement: float = 0.6,
+        *,
+        reset_every: int,
+        min_area: float,
+        min_fraction: float,
+        min_agreement: float,
     ):
         if not isinstance(reset_every, int) or reset_every < 1:
             raise ValueError(
@@ -192,18 +198,22 @@ class DrivableTracker:
 
 
 def make_propagator(
-    spec: str = "classical", segmenter: object | None = None, device: str = "cpu"
+    spec: str = "classical",
+    segmenter: object | None = None,
+    device: str = "cpu",
+    *,
+    flow_width: int,
 ) -> Propagator:
-    """The propagator a spec string names: "classical" (optical flow, snapped to `segmenter`'s
-    segments, the classical segmenter by default) or "sam2:CHECKPOINT[:CONFIG]" (SAM2's video
-    memory, on `device`)."""
+    """The propagator a spec string names: "classical" (optical flow on a copy `flow_width`
+    pixels wide, snapped to `segmenter`'s segments, the classical segmenter by default) or
+    "sam2:CHECKPOINT[:CONFIG]" (SAM2's video memory, on `device`)."""
     kind, checkpoint, config = parse_spec(spec)
     if kind == "classical":
         if segmenter is None:
             from offroad.perception.classical import ClassicalSegmenter
 
             segmenter = ClassicalSegmenter()
-        return FlowPropagator(segmenter)
+        return FlowPropagator(segmenter, work_width=flow_width)
     from offroad.perception.sam2 import Sam2Propagator
 
     return Sam2Propagator(checkpoint, config, device=device)
