@@ -72,6 +72,7 @@ test: setup browser
 	RUSTDOCFLAGS="-D warnings" cargo doc -q --no-deps --workspace
 	$(WITH_LIBPYTHON) cargo test --workspace
 	$(VENV)/bin/ruff check python tests
+	$(VENV)/bin/mypy
 	$(PY) -m mypy.stubtest offroad._planner
 	$(VENV)/bin/pytest -q
 

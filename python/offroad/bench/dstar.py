@@ -12,6 +12,7 @@ construction, like the initial plan's, is timed apart). Costs are checked equal.
 
 from __future__ import annotations
 
+import functools
 import gc
 import math
 import statistics
@@ -93,6 +94,18 @@ class Report:
     cases: list[Case]
 
 
+def _repair(planner: DStarLite, changed: np.ndarray) -> Plan:
+    """The replan after `changed` cells: the repair and the new path."""
+    planner.update(changed)
+    return planner.plan()
+
+
+def _moved(planner: DStarLite, robot: tuple[int, int]) -> Plan:
+    """The replan after the robot moved to `robot`."""
+    planner.move_start(robot)
+    return planner.plan()
+
+
 def _timed(call: Callable[[], Plan]) -> tuple[float, Plan]:
     t0 = time.perf_counter()
     plan = call()
@@ -161,16 +174,9 @@ def run(size: int = SIZE, repeats: int = 15, seed: int = SEED) -> Report:
                 planner.plan()
                 if cells is not None:
                     changed = grid.set_cells(cells, OCCUPIED)
-
-                    def replan(p: DStarLite = planner, c: np.ndarray = changed) -> Plan:
-                        p.update(c)
-                        return p.plan()
+                    replan = functools.partial(_repair, planner, changed)
                 else:
-
-                    def replan(p: DStarLite = planner, r: tuple[int, int] = robot) -> Plan:
-                        p.move_start(r)
-                        return p.plan()
-
+                    replan = functools.partial(_moved, planner, robot)
                 ms, re = _timed(replan)
                 replan_ms.append(ms)
                 del planner

@@ -785,9 +785,8 @@ def _ground(field: _Field, strip: _Strip, params: CameraParams, cam: CameraPose)
         miss = np.flatnonzero(~np.isfinite(ta))
         if len(miss):
             far = np.full(len(miss), f32(params.max_range * 1.02 + 0.5))
-            ta[miss] = _first_crossing(
-                field, origin, *(g[act[miss]] for g in (gdx, gdy, gdz)), hi[miss], far
-            )
+            am = act[miss]
+            ta[miss] = _first_crossing(field, origin, gdx[am], gdy[am], gdz[am], hi[miss], far)
         t[act] = ta  # inf where the ray meets no ground within the range
         keep = np.flatnonzero(np.isfinite(t))
         if len(keep) < len(t):

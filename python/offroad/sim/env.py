@@ -26,7 +26,7 @@ from offroad.sim.world import SCENARIOS, build
 from offroad.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points, step
 
 
-class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
+class OffroadEnv(gym.Env[dict[str, Any], np.ndarray]):
     """The simulated world as a Gymnasium environment (see the module's docstring)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -65,7 +65,7 @@ class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
                 "state": spaces.Box(-np.inf, np.inf, (7,), np.float32),
             }
         )
-        self.action_space = spaces.Box(
+        self.action_space = self._actions = spaces.Box(
             np.array([-b.max_steer, -b.max_decel], np.float32),
             np.array([b.max_steer, b.max_accel], np.float32),
         )
@@ -112,7 +112,7 @@ class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (2,) or not np.isfinite(a).all():
             raise ValueError(f"action: expected 2 finite numbers (steer, accel), got {action!r}")
-        a = np.clip(a, self.action_space.low, self.action_space.high)
+        a = np.clip(a, self._actions.low, self._actions.high)
         before = self._distance()
         hit = False
         for _ in range(self.control_steps):
@@ -135,7 +135,7 @@ class OffroadEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         info["reached"] = reached
         return self._obs(), reward, terminated, truncated, info
 
-    def render(self) -> np.ndarray | None:  # type: ignore[override]
+    def render(self) -> np.ndarray | None:
         if self.render_mode == "rgb_array" and self._frame is not None:
             return self._frame.rgb
         return None

@@ -229,12 +229,12 @@ def make_world(seed: int = 0, ditch: bool = False, resolution: float = 0.2) -> W
     # Surfaces: tall grass and bush in large patches, patchy grass near the trails and in
     # clearings, the trails dirt with gravel and sand stretches.
     noise = cv2.GaussianBlur(rng.standard_normal((n, n)).astype(np.float32), (0, 0), 12.0)
-    noise /= noise.std() + 1e-9
+    noise = noise / (noise.std() + 1e-9)
     terrain = np.where(noise > 0.3, Terrain.BUSH, Terrain.TALL_GRASS).astype(np.uint8)
     terrain[(noise < -0.8) | (d_trail < TRAIL_WIDTH / 2 + 2.5)] = Terrain.PATCHY_GRASS
     on_trail = d_trail < TRAIL_WIDTH / 2
     stretch = cv2.GaussianBlur(rng.standard_normal((n, n)).astype(np.float32), (0, 0), 8.0)
-    stretch /= stretch.std() + 1e-9
+    stretch = stretch / (stretch.std() + 1e-9)
     surface = np.where(
         stretch > 0.9, Terrain.GRAVEL, np.where(stretch < -1.1, Terrain.SAND, Terrain.DIRT)
     )
