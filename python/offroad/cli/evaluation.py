@@ -3,8 +3,10 @@ segmentation's upper bounds, what a dataset holds, the drivable-area IoU and the
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, TypeVar
 
 import typer
 
@@ -28,6 +30,19 @@ from offroad.cli.common import (
 app = typer.Typer(
     help="Evaluations on real data (../shared/data by default).", no_args_is_help=True
 )
+
+
+R = TypeVar("R")
+
+
+def _run(title: str, evaluate: Callable[..., R], settings: object, folder: Path, **kw: Any) -> R:
+    """`evaluate(settings, folder, **kw)` under the images' progress bar, its user errors
+    (bad settings, a missing backend) printed as one line."""
+    with (
+        user_errors(ValueError, TypeError, ImportError, prefix="error: "),
+        progress.images(title) as bar,
+    ):
+        return evaluate(settings, folder, on_start=bar.on_start, on_row=bar.on_row, **kw)
 
 
 def dataset_root(dataset: str, root: Path | None) -> str:
@@ -125,21 +140,16 @@ def eval_seg(
         best_of,
     )
     folder = out or Path("out/eval-seg") / dataset
-    with (
-        user_errors(ValueError, TypeError, ImportError, prefix="error: "),
-        progress.images(f"eval seg {dataset}") as bar,
-    ):
-        report = ev.evaluate(
-            settings,
-            folder,
-            workers=workers,
-            ray=ray,
-            fresh=fresh,
-            save_masks=save_masks,
-            limit=limit,
-            on_start=bar.on_start,
-            on_row=bar.on_row,
-        )
+    report = _run(
+        f"eval seg {dataset}",
+        functools.partial(ev.evaluate, save_masks=save_masks),
+        settings,
+        folder,
+        workers=workers,
+        ray=ray,
+        fresh=fresh,
+        limit=limit,
+    )
     console.print(tables.seg_summary(dataset, reasoner, report.summary))
     say(
         f"wrote {folder / 'seg.md'}, {folder / 'seg.json'}, {folder / 'seg.csv'}"
@@ -189,20 +199,16 @@ def eval_prompts(
         task,
     )
     folder = out or Path("out/eval-prompts") / dataset
-    with (
-        user_errors(ValueError, TypeError, ImportError, prefix="error: "),
-        progress.images(f"eval prompts {dataset}") as bar,
-    ):
-        report = ev.evaluate(
-            settings,
-            folder,
-            workers=workers,
-            ray=ray,
-            fresh=fresh,
-            limit=limit,
-            on_start=bar.on_start,
-            on_row=bar.on_row,
-        )
+    report = _run(
+        f"eval prompts {dataset}",
+        ev.evaluate,
+        settings,
+        folder,
+        workers=workers,
+        ray=ray,
+        fresh=fresh,
+        limit=limit,
+    )
     console.print(
         tables.text_table(
             f"prompt study: {dataset}, total score / images", *ev.score_table(report)
