@@ -504,3 +504,20 @@ def test_cli_eval_prompts_on_the_shared_frames(tmp_path: Path) -> None:
     assert set(data["best"]) == {"heuristic", "best-union"}
     assert len(data["rows"]) == 2 * 2 * 12
     assert time.perf_counter() - started < 120
+
+
+def test_eval_bounds_reads_each_shared_dataset_present(tmp_path: Path) -> None:
+    from offroad.eval.segmentation import evaluate_datasets
+    from offroad.perception import make_segmenter
+
+    seg = make_segmenter("classical")
+    assert evaluate_datasets(seg, tmp_path) == {}
+    bad = CliRunner().invoke(app, ["eval", "bounds", "--data", str(tmp_path / "none")])
+    assert bad.exit_code == 2 and "no data under" in bad.output
+    if not DATA.is_dir():
+        pytest.skip(f"no real frames at {DATA}")
+    rows = evaluate_datasets(seg, DATA)
+    assert set(rows) == {"orfd", "rugd", "rellis3d"}
+    for name, bounds in rows.items():
+        assert bounds, name
+        assert all(0.0 <= b.single <= b.best3 <= b.any_union <= 1.0 for b in bounds), name

@@ -76,11 +76,7 @@ def eval_bounds(
     if not root.is_dir():
         fail(f"no data under {root} (pass --data DIR)")
     seg = make_segmenter(segmenter)
-    rows = {
-        name: ev.evaluate(seg, load(root / name))
-        for name, load in datasets.SHARED.items()
-        if (root / name).is_dir()
-    }
+    rows = ev.evaluate_datasets(seg, root)
     console.print(tables.bounds(seg.name, root, rows))
 
 

@@ -14,11 +14,12 @@ from __future__ import annotations
 import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from offroad.config import PerceptionConfig
-from offroad.eval.datasets import Frame
+from offroad.eval.datasets import SHARED, Frame
 from offroad.perception.masks import Regions, iou
 from offroad.perception.pipeline import segment_frame
 from offroad.perception.segmenters import Segmenter
@@ -58,6 +59,16 @@ def evaluate(
 ) -> list[Bounds]:
     """The bounds of every frame, segmented by `segmenter` with the prompt grid of `config`."""
     return [bounds(segment_frame(segmenter, f.image, config).regions, f.drivable) for f in frames]
+
+
+def evaluate_datasets(segmenter: Segmenter, root: Path) -> dict[str, list[Bounds]]:
+    """`evaluate` on each of the shared datasets (ORFD, RUGD, RELLIS-3D) found under `root`
+    (as `root/orfd`, `root/rugd`, `root/rellis3d`), by name."""
+    return {
+        name: evaluate(segmenter, load(root / name))
+        for name, load in SHARED.items()
+        if (root / name).is_dir()
+    }
 
 
 def mean(rows: list[Bounds]) -> Bounds:

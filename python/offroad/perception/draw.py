@@ -75,3 +75,11 @@ def collage(original: np.ndarray, annotated: np.ndarray, gap: int = 8) -> np.nda
         raise ValueError(f"gap: expected a non-negative number of pixels, got {gap}")
     h = original.shape[0]
     return np.concatenate([original, np.full((h, gap, 3), 255, np.uint8), annotated], axis=1)
+
+
+def drivable_overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The (H, W, 3) uint8 RGB photo with its drivable `mask` (H, W) bool tinted green."""
+    tint = rgb.copy()
+    tint[mask] = (0.5 * tint[mask] + 0.5 * np.array([0, 255, 0])).astype(np.uint8)
+    return tint
+

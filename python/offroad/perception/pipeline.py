@@ -3,12 +3,15 @@ the time each stage took."""
 
 from __future__ import annotations
 
+import io
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from offroad.config import PerceptionConfig
+from offroad.files import encode_rgb, write_atomic
 from offroad.perception.draw import annotate, collage
 from offroad.perception.masks import (
     Regions,
@@ -62,3 +65,24 @@ def segment_frame(
     both = collage(image, annotated)
     times["draw"] = time.perf_counter() - t
     return Segmentation(regions, annotated, both, points, times)
+
+
+def write_segmentation(out: Path, result: Segmentation) -> list[Path]:
+    """Writes `result` into the folder `out`: annotated.png, collage.png and masks.npz (masks
+    (K, H, W) bool, ids (K,), anchors (K, 2)), each atomically; the paths written. A file that
+    cannot be written is a ValueError naming it."""
+    r = result.regions
+    npz = io.BytesIO()
+    np.savez_compressed(npz, masks=r.masks, ids=r.ids, anchors=r.anchors)
+    files = {
+        out / "annotated.png": encode_rgb(result.annotated),
+        out / "collage.png": encode_rgb(result.collage),
+        out / "masks.npz": npz.getvalue(),
+    }
+    for path, data in files.items():
+        try:
+            write_atomic(path, data)
+        except OSError as e:
+            raise ValueError(f"out: could not write {path} ({e.strerror or e})") from None
+    return list(files)
+
