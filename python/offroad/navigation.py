@@ -38,7 +38,7 @@ from offroad.perception.tracking import Propagator
 from offroad.planner import VehicleParams
 from offroad.sim.camera import Camera, CameraParams
 from offroad.sim.world import Scenario, World
-from offroad.stack import Fault, NavStack, PerceptionFault, Snapshot
+from offroad.stack import Fault, NavStack, PerceptionFault, Snapshot, fault_counts
 from offroad.vehicle import footprint_at, step
 from offroad.vlm.reasoners import Reasoner
 
@@ -75,9 +75,7 @@ class RunResult:
             }
             for k, v in self.stage_seconds.items()
         }
-        kinds: dict[str, int] = {}
-        for f in self.faults:
-            kinds[f.kind] = kinds.get(f.kind, 0) + 1
+        kinds = fault_counts(self.faults)
         return {
             "scenario": self.scenario,
             "reasoner": self.reasoner,

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections import Counter
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -58,6 +59,11 @@ class Fault:
     t: float
     kind: str  # "reasoner", "no points", "no global path", "no local plan", "recovery"
     message: str
+
+
+def fault_counts(faults: Iterable[Fault]) -> dict[str, int]:
+    """How many of `faults` there are of each kind, in the order the kinds first occur."""
+    return dict(Counter(f.kind for f in faults))
 
 
 class Sensed(Protocol):

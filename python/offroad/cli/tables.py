@@ -258,11 +258,11 @@ def bag_topics(bag: Path, rows: Sequence[tuple[str, str, int]]) -> Table:
 
 def bag_run(result: BagRun, storage: str) -> str:
     """A bag run: frames, time, reasoner calls, the faults by kind and the bag written."""
+    from offroad.stack import fault_counts
+
     stack = result.stack
     assert stack is not None
-    kinds: dict[str, int] = {}
-    for f in stack.faults:
-        kinds[f.kind] = kinds.get(f.kind, 0) + 1
+    kinds = fault_counts(stack.faults)
     return (
         f"{result.frames} frames in {result.seconds:.1f} s; {stack.reasoner_calls} reasoner "
         f"calls; faults {kinds or 'none'}; wrote {result.out} ({storage})"
