@@ -285,9 +285,8 @@ fn first_invalid_label<L: Label>(labels: ArrayView1<'_, L>) -> Option<(usize, L)
 /// Points go through in blocks: first every point's cell is computed (branch-free, so the
 /// compiler vectorises it), then the block's cells are updated. Dropped points are sent to the
 /// grid's sentinel cell instead of branching. 256 points keep the block's buffers (about 6 KB)
-/// and its points (3 or 6 KB) in L1 beside the cells being updated: 1M points took 2-4 % less
-/// time than in blocks of 1024 (camera and uniform clouds, f32 and f64; blocks of 512 were in
-/// between), and blocks of 128 no less (the uniform cloud 1.5 % more).
+/// and its points (3 or 6 KB) in L1 beside the cells being updated: larger blocks are slower,
+/// smaller ones no faster.
 const BLOCK: usize = 256;
 // Whole blocks are whole sixteens (`avx512::fill_and_locate_rows4`, and eights for AVX2's).
 const _: () = assert!(BLOCK.is_multiple_of(16));

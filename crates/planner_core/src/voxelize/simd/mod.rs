@@ -70,9 +70,9 @@ impl Isa {
 }
 
 /// Copies rows `rows` of an (N, 3) view with any strides into `out`, x y z after x y z. (By raw
-/// strided reads: ndarray's own iterator over the slice measured twice as slow on a whole call,
-/// 5.27 against 2.55 ms for a 1M-point `xyzi[:, :3]` camera cloud, when such views were still
-/// gathered on AVX-512 too; they now are only on CPUs without AVX2, and in a last short block.)
+/// strided reads, because ndarray's own iterator over the slice is far slower here. On AVX2 and
+/// AVX-512 the first three columns of rows of four are read in place instead, so they are
+/// gathered only on other CPUs, and in a last short block.)
 pub(super) fn gather_rows<T: Copy>(
     points: ArrayView2<'_, T>,
     rows: std::ops::Range<usize>,
@@ -194,19 +194,15 @@ pub(super) fn add_block(
     }
 }
 
-/// How many bytes ahead of the points being located `avx2::locate8` and `avx512::locate16` prefetch
-/// them. Measured on the 1M camera cloud: 6 or 12 KB ahead made f64 points 5-8 % slower (the lines
-/// wait in L1 through a block's adds and are evicted, one thinks), and f32 points are the same at 3
-/// and 6 KB.
+/// How many bytes ahead of the points being located `avx2::locate8` and `avx512::locate16`
+/// prefetch them, and no further: lines fetched further ahead wait in L1 through a block's adds
+/// and may be evicted before they are read.
 #[cfg(target_arch = "x86_64")]
 const PREFETCH_AHEAD: usize = 3072;
 
 /// How many bytes ahead `prefetch_points` also asks for f64 points, into L2 only, so that the
-/// prefetch into L1 finds them there (f64 points are twice the stream of f32 ones). Measured
-/// from Python on the 1M camera cloud (AVX-512, numpy's arrays on huge pages): contiguous f64
-/// 2.20-2.27 -> 2.05-2.15 ms, `xyzi[:, :3]` f64 2.72-3.10 -> 2.39-2.48 ms; in a Rust harness on
-/// 4 KB pages, contiguous f64 was 2.5-6 % faster at 8, 16, 32 or 64 KB ahead. f32 points gained
-/// nothing from it (1-1.6 % slower in the harness), so they go without.
+/// prefetch into L1 finds them there (f64 points are twice the stream of f32 ones). f32 points
+/// gain nothing from it, so they go without.
 #[cfg(target_arch = "x86_64")]
 const PREFETCH_L2_AHEAD: usize = 16384;
 
