@@ -18,9 +18,9 @@ use crate::{args, arrays};
 type PoseTuple = (f64, f64, f64);
 
 /// The vehicle: wheelbase, steering limit and rectangular footprint (metres, radians). Poses
-/// are the rear axle's centre. Defaults fit a two-seat side-by-side like the paper's Polaris
-/// RZR (2.95 m x 1.60 m, wheelbase 2.10 m, rear axle 0.42 m from the rear, 0.5 rad steering:
-/// a 3.84 m minimum turning radius); measure your own vehicle and set them.
+/// are the rear axle's centre. A field left out (or None) takes the Rust core's default,
+/// `VehicleParams.defaults()`: a two-seat side-by-side like the paper's Polaris RZR. Measure
+/// your own vehicle and set them.
 #[pyclass(name = "VehicleParams", module = "offroad._planner", frozen, eq)]
 #[derive(Clone, Copy, PartialEq)]
 pub struct PyVehicleParams {
@@ -30,23 +30,30 @@ pub struct PyVehicleParams {
 #[pymethods]
 impl PyVehicleParams {
     #[new]
-    #[pyo3(signature = (wheelbase=2.10, max_steer=0.5, length=2.95, width=1.60, rear_overhang=0.42))]
+    #[pyo3(signature = (wheelbase=None, max_steer=None, length=None, width=None, rear_overhang=None))]
     fn new(
-        wheelbase: f64,
-        max_steer: f64,
-        length: f64,
-        width: f64,
-        rear_overhang: f64,
+        wheelbase: Option<f64>,
+        max_steer: Option<f64>,
+        length: Option<f64>,
+        width: Option<f64>,
+        rear_overhang: Option<f64>,
     ) -> PyResult<Self> {
+        let d = VehicleParams::default();
         let inner = VehicleParams {
-            wheelbase,
-            max_steer,
-            length,
-            width,
-            rear_overhang,
+            wheelbase: wheelbase.unwrap_or(d.wheelbase),
+            max_steer: max_steer.unwrap_or(d.max_steer),
+            length: length.unwrap_or(d.length),
+            width: width.unwrap_or(d.width),
+            rear_overhang: rear_overhang.unwrap_or(d.rear_overhang),
         };
         inner.validate().map_err(to_pyerr)?;
         Ok(PyVehicleParams { inner })
+    }
+
+    /// The Rust core's default vehicle, field by field (what `VehicleParams()` builds).
+    #[staticmethod]
+    fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+        vehicle_dict(py, &VehicleParams::default())
     }
 
     #[getter]
@@ -192,8 +199,9 @@ impl PyLocalPlan {
 /// farthest point of a global path (cells, e.g. `DStarLite.plan().cells`) inside the `window`
 /// x `window` metre square around the vehicle that its footprint can occupy. Both release the
 /// GIL. No path is `NoPathError` with `reason` 'start_in_collision', 'goal_in_collision',
-/// 'unreachable' or 'budget_exhausted'. Every keyword is an option of the search; see
-/// `offroad.planner` for what each does and its default.
+/// 'unreachable' or 'budget_exhausted'. Every keyword is an option of the search (see
+/// `offroad.planner` for what each does); one left out (or None) takes the Rust core's
+/// default, `HybridAStar.default_options()`, and `vehicle` the default `VehicleParams()`.
 #[pyclass(name = "HybridAStar", module = "offroad._planner")]
 pub struct PyHybridAStar {
     inner: HybridAStar,
@@ -203,67 +211,74 @@ pub struct PyHybridAStar {
 impl PyHybridAStar {
     #[new]
     #[pyo3(signature = (
-        vehicle=None, *, heading_bins=72, steering_samples=5, primitive_length=None,
-        allow_reverse=true, reverse_penalty=2.0, steer_penalty=0.05, steer_change_penalty=0.1,
-        switch_penalty=4.0, obstacle_weight=0.0, obstacle_distance=1.0,
-        unknown_is_obstacle=false, collision_step=0.05, goal_tolerance=None,
-        heading_tolerance=0.087_266_462_599_716_48, analytic_interval=10,
-        curve_heuristic_radius=None, heuristic_weight=1.3, max_expansions=200_000,
-        time_limit=1.0, sample_spacing=0.1, window_margin=10.0, goal_clearance=0.3,
+        vehicle=None, *, heading_bins=None, steering_samples=None, primitive_length=None,
+        allow_reverse=None, reverse_penalty=None, steer_penalty=None, steer_change_penalty=None,
+        switch_penalty=None, obstacle_weight=None, obstacle_distance=None,
+        unknown_is_obstacle=None, collision_step=None, goal_tolerance=None,
+        heading_tolerance=None, analytic_interval=None, curve_heuristic_radius=None,
+        heuristic_weight=None, max_expansions=None, time_limit=None, sample_spacing=None,
+        window_margin=None, goal_clearance=None,
     ))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         vehicle: Option<PyRef<'_, PyVehicleParams>>,
-        heading_bins: usize,
-        steering_samples: usize,
+        heading_bins: Option<usize>,
+        steering_samples: Option<usize>,
         primitive_length: Option<f64>,
-        allow_reverse: bool,
-        reverse_penalty: f64,
-        steer_penalty: f64,
-        steer_change_penalty: f64,
-        switch_penalty: f64,
-        obstacle_weight: f64,
-        obstacle_distance: f64,
-        unknown_is_obstacle: bool,
-        collision_step: f64,
+        allow_reverse: Option<bool>,
+        reverse_penalty: Option<f64>,
+        steer_penalty: Option<f64>,
+        steer_change_penalty: Option<f64>,
+        switch_penalty: Option<f64>,
+        obstacle_weight: Option<f64>,
+        obstacle_distance: Option<f64>,
+        unknown_is_obstacle: Option<bool>,
+        collision_step: Option<f64>,
         goal_tolerance: Option<f64>,
-        heading_tolerance: f64,
-        analytic_interval: usize,
+        heading_tolerance: Option<f64>,
+        analytic_interval: Option<usize>,
         curve_heuristic_radius: Option<f64>,
-        heuristic_weight: f64,
-        max_expansions: usize,
-        time_limit: f64,
-        sample_spacing: f64,
-        window_margin: f64,
-        goal_clearance: f64,
+        heuristic_weight: Option<f64>,
+        max_expansions: Option<usize>,
+        time_limit: Option<f64>,
+        sample_spacing: Option<f64>,
+        window_margin: Option<f64>,
+        goal_clearance: Option<f64>,
     ) -> PyResult<Self> {
+        let d = HybridOptions::default();
         let options = HybridOptions {
-            heading_bins,
-            steering_samples,
-            primitive_length,
-            allow_reverse,
-            reverse_penalty,
-            steer_penalty,
-            steer_change_penalty,
-            switch_penalty,
-            obstacle_weight,
-            obstacle_distance,
-            unknown_is_obstacle,
-            collision_step,
-            goal_tolerance,
-            heading_tolerance,
-            analytic_interval,
-            curve_heuristic_radius,
-            heuristic_weight,
-            max_expansions,
-            time_limit,
-            sample_spacing,
-            window_margin,
-            goal_clearance,
+            heading_bins: heading_bins.unwrap_or(d.heading_bins),
+            steering_samples: steering_samples.unwrap_or(d.steering_samples),
+            primitive_length: primitive_length.or(d.primitive_length),
+            allow_reverse: allow_reverse.unwrap_or(d.allow_reverse),
+            reverse_penalty: reverse_penalty.unwrap_or(d.reverse_penalty),
+            steer_penalty: steer_penalty.unwrap_or(d.steer_penalty),
+            steer_change_penalty: steer_change_penalty.unwrap_or(d.steer_change_penalty),
+            switch_penalty: switch_penalty.unwrap_or(d.switch_penalty),
+            obstacle_weight: obstacle_weight.unwrap_or(d.obstacle_weight),
+            obstacle_distance: obstacle_distance.unwrap_or(d.obstacle_distance),
+            unknown_is_obstacle: unknown_is_obstacle.unwrap_or(d.unknown_is_obstacle),
+            collision_step: collision_step.unwrap_or(d.collision_step),
+            goal_tolerance: goal_tolerance.or(d.goal_tolerance),
+            heading_tolerance: heading_tolerance.unwrap_or(d.heading_tolerance),
+            analytic_interval: analytic_interval.unwrap_or(d.analytic_interval),
+            curve_heuristic_radius: curve_heuristic_radius.or(d.curve_heuristic_radius),
+            heuristic_weight: heuristic_weight.unwrap_or(d.heuristic_weight),
+            max_expansions: max_expansions.unwrap_or(d.max_expansions),
+            time_limit: time_limit.unwrap_or(d.time_limit),
+            sample_spacing: sample_spacing.unwrap_or(d.sample_spacing),
+            window_margin: window_margin.unwrap_or(d.window_margin),
+            goal_clearance: goal_clearance.unwrap_or(d.goal_clearance),
         };
         let vehicle = vehicle.map_or_else(VehicleParams::default, |v| v.inner);
         let inner = HybridAStar::new(vehicle, options).map_err(to_pyerr)?;
         Ok(PyHybridAStar { inner })
+    }
+
+    /// The Rust core's default options, by name (what `HybridAStar().options` reports).
+    #[staticmethod]
+    fn default_options(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+        options_dict(py, &HybridOptions::default())
     }
 
     /// Plans from pose `start` to pose `goal` (x, y, heading); returns a `LocalPlan`.
@@ -328,36 +343,51 @@ impl PyHybridAStar {
     /// Every option of the search, by name.
     #[getter]
     fn options<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let o = self.inner.options();
-        let d = PyDict::new(py);
-        d.set_item("heading_bins", o.heading_bins)?;
-        d.set_item("steering_samples", o.steering_samples)?;
-        d.set_item("primitive_length", o.primitive_length)?;
-        d.set_item("allow_reverse", o.allow_reverse)?;
-        d.set_item("reverse_penalty", o.reverse_penalty)?;
-        d.set_item("steer_penalty", o.steer_penalty)?;
-        d.set_item("steer_change_penalty", o.steer_change_penalty)?;
-        d.set_item("switch_penalty", o.switch_penalty)?;
-        d.set_item("obstacle_weight", o.obstacle_weight)?;
-        d.set_item("obstacle_distance", o.obstacle_distance)?;
-        d.set_item("unknown_is_obstacle", o.unknown_is_obstacle)?;
-        d.set_item("collision_step", o.collision_step)?;
-        d.set_item("goal_tolerance", o.goal_tolerance)?;
-        d.set_item("heading_tolerance", o.heading_tolerance)?;
-        d.set_item("analytic_interval", o.analytic_interval)?;
-        d.set_item("curve_heuristic_radius", o.curve_heuristic_radius)?;
-        d.set_item("heuristic_weight", o.heuristic_weight)?;
-        d.set_item("max_expansions", o.max_expansions)?;
-        d.set_item("time_limit", o.time_limit)?;
-        d.set_item("sample_spacing", o.sample_spacing)?;
-        d.set_item("window_margin", o.window_margin)?;
-        d.set_item("goal_clearance", o.goal_clearance)?;
-        Ok(d)
+        options_dict(py, &self.inner.options())
     }
 
     fn __repr__(&self) -> String {
         format!("HybridAStar(vehicle={})", self.vehicle().__repr__())
     }
+}
+
+/// The fields of `v`, by name.
+fn vehicle_dict<'py>(py: Python<'py>, v: &VehicleParams) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("wheelbase", v.wheelbase)?;
+    d.set_item("max_steer", v.max_steer)?;
+    d.set_item("length", v.length)?;
+    d.set_item("width", v.width)?;
+    d.set_item("rear_overhang", v.rear_overhang)?;
+    Ok(d)
+}
+
+/// The options `o`, by name.
+fn options_dict<'py>(py: Python<'py>, o: &HybridOptions) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("heading_bins", o.heading_bins)?;
+    d.set_item("steering_samples", o.steering_samples)?;
+    d.set_item("primitive_length", o.primitive_length)?;
+    d.set_item("allow_reverse", o.allow_reverse)?;
+    d.set_item("reverse_penalty", o.reverse_penalty)?;
+    d.set_item("steer_penalty", o.steer_penalty)?;
+    d.set_item("steer_change_penalty", o.steer_change_penalty)?;
+    d.set_item("switch_penalty", o.switch_penalty)?;
+    d.set_item("obstacle_weight", o.obstacle_weight)?;
+    d.set_item("obstacle_distance", o.obstacle_distance)?;
+    d.set_item("unknown_is_obstacle", o.unknown_is_obstacle)?;
+    d.set_item("collision_step", o.collision_step)?;
+    d.set_item("goal_tolerance", o.goal_tolerance)?;
+    d.set_item("heading_tolerance", o.heading_tolerance)?;
+    d.set_item("analytic_interval", o.analytic_interval)?;
+    d.set_item("curve_heuristic_radius", o.curve_heuristic_radius)?;
+    d.set_item("heuristic_weight", o.heuristic_weight)?;
+    d.set_item("max_expansions", o.max_expansions)?;
+    d.set_item("time_limit", o.time_limit)?;
+    d.set_item("sample_spacing", o.sample_spacing)?;
+    d.set_item("window_margin", o.window_margin)?;
+    d.set_item("goal_clearance", o.goal_clearance)?;
+    Ok(d)
 }
 
 /// The seeded benchmark scenario `seed`: a 40 m x 40 m window of 0.2 m cells with rocks and

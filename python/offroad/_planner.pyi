@@ -186,16 +186,22 @@ class DStarLite:
 
 @final
 class VehicleParams:
-    """The vehicle: wheelbase, steering limit and rectangular footprint (metres, radians)."""
+    """The vehicle: wheelbase, steering limit and rectangular footprint (metres, radians).
+
+    Every field left out or None takes its default: the Rust core's, see `VehicleParams()` or
+    `VehicleParams.defaults()`."""
 
     def __new__(
         cls,
-        wheelbase: float = 2.10,
-        max_steer: float = 0.5,
-        length: float = 2.95,
-        width: float = 1.60,
-        rear_overhang: float = 0.42,
+        wheelbase: float | None = None,
+        max_steer: float | None = None,
+        length: float | None = None,
+        width: float | None = None,
+        rear_overhang: float | None = None,
     ) -> VehicleParams: ...
+    @staticmethod
+    def defaults() -> dict[str, float]:
+        """The Rust core's default vehicle, field by field."""
     @property
     def wheelbase(self) -> float: ...
     @property
@@ -245,35 +251,42 @@ class LocalPlan:
 
 @final
 class HybridAStar:
-    """Hybrid A*: kinematically feasible local trajectories for `vehicle` on a grid."""
+    """Hybrid A*: kinematically feasible local trajectories for `vehicle` on a grid.
+
+    Every option left out or None takes its default: the Rust core's, see `HybridAStar.options`
+    or `HybridAStar.default_options()` (`offroad.planner` says what each option does); `vehicle`
+    left out or None is `VehicleParams()`."""
 
     def __new__(
         cls,
         vehicle: VehicleParams | None = None,
         *,
-        heading_bins: int = 72,
-        steering_samples: int = 5,
+        heading_bins: int | None = None,
+        steering_samples: int | None = None,
         primitive_length: float | None = None,
-        allow_reverse: bool = True,
-        reverse_penalty: float = 2.0,
-        steer_penalty: float = 0.05,
-        steer_change_penalty: float = 0.1,
-        switch_penalty: float = 4.0,
-        obstacle_weight: float = 0.0,
-        obstacle_distance: float = 1.0,
-        unknown_is_obstacle: bool = False,
-        collision_step: float = 0.05,
+        allow_reverse: bool | None = None,
+        reverse_penalty: float | None = None,
+        steer_penalty: float | None = None,
+        steer_change_penalty: float | None = None,
+        switch_penalty: float | None = None,
+        obstacle_weight: float | None = None,
+        obstacle_distance: float | None = None,
+        unknown_is_obstacle: bool | None = None,
+        collision_step: float | None = None,
         goal_tolerance: float | None = None,
-        heading_tolerance: float = 0.08726646259971648,
-        analytic_interval: int = 10,
+        heading_tolerance: float | None = None,
+        analytic_interval: int | None = None,
         curve_heuristic_radius: float | None = None,
-        heuristic_weight: float = 1.3,
-        max_expansions: int = 200_000,
-        time_limit: float = 1.0,
-        sample_spacing: float = 0.1,
-        window_margin: float = 10.0,
-        goal_clearance: float = 0.3,
+        heuristic_weight: float | None = None,
+        max_expansions: int | None = None,
+        time_limit: float | None = None,
+        sample_spacing: float | None = None,
+        window_margin: float | None = None,
+        goal_clearance: float | None = None,
     ) -> HybridAStar: ...
+    @staticmethod
+    def default_options() -> dict[str, float | int | bool | None]:
+        """The Rust core's default options, by name."""
     def plan(self, grid: OccupancyGrid, start: _Pose, goal: _Pose) -> LocalPlan: ...
     def plan_along(
         self,

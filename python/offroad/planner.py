@@ -27,32 +27,37 @@ goal, never curving tighter than ``vehicle.min_turning_radius`` and collision-fr
 ``NoPathError`` with reason ``"start_in_collision"``, ``"goal_in_collision"``, ``"unreachable"``
 or ``"budget_exhausted"``.
 
-The options (metres, radians, seconds) and their defaults:
+The options (metres, radians, seconds), each taking the Rust core's default when left out or
+None (``HybridAStar.default_options()`` lists the defaults, ``HybridAStar(...).options`` the
+values in use):
 
-- ``heading_bins=72``: heading bins of the closed set (5 degrees each).
-- ``steering_samples=5``: steering angles, odd, from full left to full right.
-- ``primitive_length=None``: arc length of a motion primitive (None: 1.5 cells).
-- ``allow_reverse=True``; ``reverse_penalty=2.0``: cost multiplier of backward driving.
-- ``steer_penalty=0.05`` per metre at full lock; ``steer_change_penalty=0.1`` per change from
-  full lock to straight; ``switch_penalty=4.0`` per change of direction.
-- ``obstacle_weight=0.0`` (off) per metre driven touching an obstacle, falling linearly to 0 at
-  ``obstacle_distance=1.0`` metres from the footprint's side.
-- ``unknown_is_obstacle=False``: never-observed cells are traversable.
-- ``collision_step=0.05``: most motion of any footprint point between two collision checks;
-  each check grows the footprint by half of it, so no cell between checks is missed.
-- ``goal_tolerance=None`` (one cell) and ``heading_tolerance`` (5 degrees).
-- ``analytic_interval=10``: most expansions between tries of the Reeds-Shepp (forward only:
+- ``heading_bins``: heading bins of the closed set.
+- ``steering_samples``: steering angles, odd, from full left to full right.
+- ``primitive_length``: arc length of a motion primitive (by default derived from the cell size,
+  so that every primitive leaves its cell).
+- ``allow_reverse``; ``reverse_penalty``: cost multiplier of backward driving.
+- ``steer_penalty`` per metre at full lock; ``steer_change_penalty`` per change from full lock to
+  straight; ``switch_penalty`` per change of direction.
+- ``obstacle_weight`` (0: off) per metre driven touching an obstacle, falling linearly to 0 at
+  ``obstacle_distance`` metres from the footprint's side.
+- ``unknown_is_obstacle``: whether never-observed cells are obstacles rather than traversable.
+- ``collision_step``: most motion of any footprint point between two collision checks; each
+  check grows the footprint by half of it, so no cell between checks is missed.
+- ``goal_tolerance`` (by default derived from the cell size) and ``heading_tolerance``: how far
+  the trajectory's end may be from the goal's position and heading.
+- ``analytic_interval``: most expansions between tries of the Reeds-Shepp (forward only:
   Dubins) curve straight to the goal; every expansion near the goal.
-- ``curve_heuristic_radius=None`` (6 turning radii): within it, the heuristic also counts the
-  curve's length.
-- ``heuristic_weight=1.3``: weighted A* (1.0 is plain A*).
-- ``max_expansions=200000``; ``time_limit=1.0`` seconds (0: none).
-- ``sample_spacing=0.1``; ``window_margin=10.0``: room around start and goal for ``plan``.
-- ``goal_clearance=0.3``: ``plan_along`` prefers a local goal whose footprint keeps this far
-  from obstacles and the window's edge, up to 8 m of path nearer than the farthest that fits.
+- ``curve_heuristic_radius`` (by default a multiple of the turning radius): within it, the
+  heuristic also counts the curve's length.
+- ``heuristic_weight``: weighted A* (1.0 is plain A*).
+- ``max_expansions``; ``time_limit`` seconds (0: none).
+- ``sample_spacing``; ``window_margin``: room around start and goal for ``plan``.
+- ``goal_clearance``: ``plan_along`` prefers a local goal whose footprint keeps this far from
+  obstacles and the window's edge, up to 8 m of path nearer than the farthest that fits.
 
-``VehicleParams(wheelbase=2.10, max_steer=0.5, length=2.95, width=1.60, rear_overhang=0.42)``
-fits a two-seat side-by-side like the paper's Polaris RZR (3.84 m minimum turning radius).
+``VehicleParams(wheelbase, max_steer, length, width, rear_overhang)`` is the vehicle; each field
+left out or None takes the Rust core's default (``VehicleParams.defaults()``): a two-seat
+side-by-side like the paper's Polaris RZR.
 ``cluttered_window(seed)`` returns the seeded benchmark scenario ``(grid, start, goal)``.
 """
 

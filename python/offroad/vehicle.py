@@ -45,12 +45,17 @@ def _finite(name: str, v: object) -> float:
     return float(v)
 
 
+# The planner's default vehicle, whose wheelbase and steering limit the bicycle's defaults are.
+_DEFAULT_VEHICLE = VehicleParams()
+
+
 @dataclass(frozen=True)
 class BicycleParams:
-    """The simulated vehicle's geometry and limits (metres, radians, seconds)."""
+    """The simulated vehicle's geometry and limits (metres, radians, seconds). The wheelbase and
+    steering limit default to those of the planner's default `VehicleParams()`."""
 
-    wheelbase: float = 2.10  # rear axle to front axle, as in VehicleParams
-    max_steer: float = 0.5  # steering limit each way, in (0, pi/2)
+    wheelbase: float = _DEFAULT_VEHICLE.wheelbase  # rear axle to front axle
+    max_steer: float = _DEFAULT_VEHICLE.max_steer  # steering limit each way, in (0, pi/2)
     max_steer_rate: float = 1.0  # rad/s
     max_accel: float = 2.0  # m/s^2 while the speed's magnitude grows
     max_decel: float = 4.0  # m/s^2 while it shrinks (braking), either direction of travel

@@ -4,6 +4,9 @@
 //! - [`voxelize`](mod@voxelize): a labelled point cloud into grid updates, reporting the cells
 //!   that changed.
 //! - [`dstar`]: the incremental D* Lite global planner on the grid's cells.
+//! - [`hybrid_astar`]: the Hybrid A* local planner (kinematically feasible trajectories for the
+//!   [`vehicle`], collision-checked by [`footprint`]); its options' defaults are the one source
+//!   the Python bindings read theirs from, as are [`VehicleParams`]'s.
 //!
 //! Conventions (shared with the Python package): metres, map frame x east / y north; cell
 //! `ix = floor((x - origin_x) / cell_size)`, `iy = floor((y - origin_y) / cell_size)`, stored

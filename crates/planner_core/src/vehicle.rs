@@ -14,7 +14,9 @@ use crate::error::{Error, Result};
 /// overall, wheelbase 2.10 m, the rear axle 0.42 m from the rear (half the overhang the
 /// wheelbase leaves), and a 0.5 rad (28.6 degree) steering limit, so the rear axle turns on a
 /// circle of at least `2.10 / tan(0.5)` = 3.84 m. These are round figures chosen to fit that
-/// class of vehicle, not one model's data sheet: measure your own vehicle and set them.
+/// class of vehicle, not one model's data sheet: measure your own vehicle and set them. The
+/// `Default` impl is the one place they are set: Python's `VehicleParams()` and the simulator's
+/// bicycle read theirs from it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct VehicleParams {
     /// Distance from the rear axle to the front axle, metres.
