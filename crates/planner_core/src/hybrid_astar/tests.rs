@@ -2,8 +2,10 @@
 //! each checked by a footprint rasteriser written here (independent of `footprint.rs`).
 
 use super::*;
+use crate::curves::{advance, wrap_angle};
 use crate::grid::{UpdateRule, FREE, OCCUPIED};
 use proptest::prelude::*;
+use std::f64::consts::PI;
 
 const S: f64 = 0.2;
 
