@@ -23,7 +23,11 @@ from offroad.vlm.specs import make_reasoner
 from offroad.vlm.types import Answer, Query
 
 
-def navigator(name: str, reasoner: object = None, **cfg: object) -> Navigator:
+def navigator(
+    name: str, reasoner: object = None, camera: CameraParams | None = None, **cfg: object
+) -> Navigator:
+    """A run of scenario `name` (seed 0) with the classical segmenter, `reasoner` (default: the
+    oracle), the `camera` and a NavConfig of `cfg`."""
     world, scen = build(name, 0)
     return Navigator(
         world,
@@ -31,6 +35,7 @@ def navigator(name: str, reasoner: object = None, **cfg: object) -> Navigator:
         make_segmenter("classical"),
         reasoner or make_reasoner("oracle"),  # type: ignore[arg-type]
         config=NavConfig(**cfg),  # type: ignore[arg-type]
+        camera=camera,
     )
 
 
@@ -126,15 +131,8 @@ def test_a_ten_second_outage_slows_then_stops_and_the_run_goes_on() -> None:
 
 
 def test_a_frame_with_no_points_is_a_fault_not_a_crash() -> None:
-    world, scen = build("short", 0)
-    nav = Navigator(
-        world,
-        scen,
-        make_segmenter("classical"),
-        make_reasoner("oracle"),
-        config=NavConfig(max_time=3.0),
-        camera=CameraParams(max_range=1.0),  # the ground starts 2.8 m ahead: no returns
-    )
+    # the ground starts 2.8 m ahead: no returns
+    nav = navigator("short", camera=CameraParams(max_range=1.0), max_time=3.0)
     r = nav.run()
     assert not r.reached and "time limit" in r.reason
     assert any(f.kind == "no points" for f in r.faults)
@@ -368,13 +366,7 @@ def test_the_stack_runs_with_what_offroad_config_says() -> None:
     # The constants of the stack's own rules are read from its configuration as it runs.
     assert changed.config is nav and changed.perception is perception
     assert changed.follower.config is control
-    world, scen = build("short", 0)
-    edge = Navigator(
-        world,
-        scen,
-        make_segmenter("classical"),
-        make_reasoner("oracle"),
-        config=NavConfig(world_margin=world.size * world.resolution),
-    )
+    world, _ = build("short", 0)
+    edge = navigator("short", world_margin=world.size * world.resolution)
     edge.step()
     assert edge.outcome == (False, "left the world")

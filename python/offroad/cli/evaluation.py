@@ -61,6 +61,13 @@ def drivable_classes(drivable: str | None) -> list[str] | None:
     return drivable.split(",") if drivable else None
 
 
+def data(
+    dataset: str, root: Path | None, drivable: str | None
+) -> tuple[str, str, list[str] | None]:
+    """The dataset options as the evaluations' settings take them: name, root, classes."""
+    return dataset, dataset_root(dataset, root), drivable_classes(drivable)
+
+
 @app.command("bounds")
 def eval_bounds(
     segmenter: SegmenterOpt = "classical",
@@ -87,9 +94,7 @@ def eval_data(dataset: DatasetOpt, root: RootOpt = None, drivable: DrivableOpt =
     from offroad.eval import datasets
 
     with user_errors(ValueError):
-        ds = datasets.open_dataset(
-            dataset, dataset_root(dataset, root), drivable_classes(drivable)
-        )
+        ds = datasets.open_dataset(*data(dataset, root, drivable))
         m = datasets.summarize(ds)
     console.print(tables.dataset_summary(dataset, ds.root, m))
 
@@ -126,9 +131,7 @@ def eval_seg(
     from offroad.eval import seg as ev
 
     settings = ev.SegSettings(
-        dataset,
-        dataset_root(dataset, root),
-        drivable_classes(drivable),
+        *data(dataset, root, drivable),
         segmenter,
         reasoner,
         prompt,
@@ -184,9 +187,7 @@ def eval_prompts(
     from offroad.eval import prompts as ev
 
     settings = ev.StudySettings(
-        dataset,
-        dataset_root(dataset, root),
-        drivable_classes(drivable),
+        *data(dataset, root, drivable),
         segmenter,
         reasoner or ["heuristic"],
         repeats,

@@ -171,9 +171,9 @@ class Sam2Segmenter:
 
         device = _check_device(device)
         if batch is None:
-            # SAM2's decoder copies the image's features for every prompt of a call: on a CPU
-            # 64 prompts a call cost 0.21 s each, 4 a call 0.09 s (`offroad bench segment
-            # --sam2`); on a GPU one call for all of them is the usual choice.
+            # SAM2's decoder copies the image's features for every prompt of a call, so on a
+            # CPU small calls are cheaper a prompt (docs/benchmarks.md has the figures); on a
+            # GPU one call for all of them is the usual choice.
             batch = 64 if str(device).startswith("cuda") else 4
         if not isinstance(batch, int | np.integer) or isinstance(batch, bool) or batch < 1:
             raise ValueError(

@@ -346,6 +346,18 @@ pub(super) fn add_runs(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f3
     let mut cells = _mm256_set1_epi32(cell as i32);
     let (mut lo, mut hi, mut count, mut obstacle) = (inf, neg_inf, 0u32, 0u64);
     let mut runs = 0usize;
+    // Commits the run carried so far, its lanes' height bounds reduced to one.
+    macro_rules! commit_carried {
+        () => {
+            commit(
+                cell,
+                reduce_min8(lo),
+                reduce_max8(hi),
+                count,
+                (obstacle != 0) as u8,
+            )
+        };
+    }
     let mut k = 0;
     while k + 8 <= len {
         // SAFETY: k + 8 <= len <= BLOCK elements of each array, read unaligned.
@@ -366,13 +378,7 @@ pub(super) fn add_runs(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f3
             continue;
         }
         if count > 0 {
-            commit(
-                cell,
-                reduce_min8(lo),
-                reduce_max8(hi),
-                count,
-                (obstacle != 0) as u8,
-            );
+            commit_carried!();
             (lo, hi, count, obstacle) = (inf, neg_inf, 0, 0);
         }
         // Lane j starts a run when its cell is not lane j - 1's (lane 0 always does).
@@ -449,13 +455,7 @@ pub(super) fn add_runs(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f3
         k += 8;
     }
     if count > 0 {
-        commit(
-            cell,
-            reduce_min8(lo),
-            reduce_max8(hi),
-            count,
-            (obstacle != 0) as u8,
-        );
+        commit_carried!();
     }
     b.runs.len = runs;
     for k in k..len {

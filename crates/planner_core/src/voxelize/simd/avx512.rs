@@ -280,6 +280,18 @@ pub(super) fn add_runs(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f3
     let mut cells = _mm512_set1_epi32(cell as i32);
     let (mut lo, mut hi, mut count, mut obstacle) = (inf, neg_inf, 0u32, 0u16);
     let mut runs = 0usize;
+    // Commits the run carried so far, its lanes' height bounds reduced to one.
+    macro_rules! commit_carried {
+        () => {
+            commit(
+                cell,
+                _mm512_reduce_min_ps(lo),
+                _mm512_reduce_max_ps(hi),
+                count,
+                (obstacle != 0) as u8,
+            )
+        };
+    }
     let mut k = 0;
     while k + 16 <= len {
         // SAFETY: k + 16 <= len <= BLOCK elements of each array, read unaligned.
@@ -300,13 +312,7 @@ pub(super) fn add_runs(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f3
             continue;
         }
         if count > 0 {
-            commit(
-                cell,
-                _mm512_reduce_min_ps(lo),
-                _mm512_reduce_max_ps(hi),
-                count,
-                (obstacle != 0) as u8,
-            );
+            commit_carried!();
             (lo, hi, count, obstacle) = (inf, neg_inf, 0, 0);
         }
         // Lane j starts a run when its cell is not lane j - 1's (lane 0 always does).
@@ -381,13 +387,7 @@ pub(super) fn add_runs(b: &mut Block, len: usize, mut commit: impl FnMut(u32, f3
         k += 16;
     }
     if count > 0 {
-        commit(
-            cell,
-            _mm512_reduce_min_ps(lo),
-            _mm512_reduce_max_ps(hi),
-            count,
-            (obstacle != 0) as u8,
-        );
+        commit_carried!();
     }
     b.runs.len = runs;
     for k in k..len {
