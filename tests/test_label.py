@@ -532,3 +532,25 @@ def test_offroad_label_serves_the_folder_on_loopback(tmp_path: Path) -> None:
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def test_a_bad_image_file_is_a_422_naming_it(tmp_path: Path) -> None:
+    """A truncated image, or one whose header claims 100000 x 100000 pixels, is refused before
+    decoding with a message naming the file, not a 500."""
+    from test_images import huge_header_png, truncated
+
+    root = tmp_path / "dir"
+    paths = make_folder(root, 2)
+    truncated(paths[0])
+    huge_header_png(paths[1])
+    server = make_server(LabelSession(root), port=0)
+    serve_in_thread(server)
+    try:
+        for index, words in ((0, "truncated"), (1, "pixels an image may have")):
+            for path in (f"/api/image/{index}", f"/api/image/{index}/annotated.png"):
+                got, _, data = request(server, "GET", path)
+                error = json.loads(data)["error"]
+                assert got == 422 and words in error and paths[index].name in error, (path, data)
+    finally:
+        server.shutdown()
+        server.server_close()

@@ -37,6 +37,13 @@ RayOpt = Annotated[
     typer.Option(help="Run on a Ray cluster: its address, 'auto', or 'local' (pip offroad[ray])."),
 ]
 FreshOpt = Annotated[bool, typer.Option(help="Start over instead of resuming OUT.")]
+SkipBadOpt = Annotated[
+    bool,
+    typer.Option(
+        help="Go on past a bad image or mask (unreadable, truncated, wrong size or channels); "
+        "the report lists what was skipped and why."
+    ),
+]
 LimitOpt = Annotated[int | None, typer.Option(min=1, help="Only the first N images.")]
 ImageTopicOpt = Annotated[str, typer.Option(help="sensor_msgs/Image or CompressedImage topic.")]
 CloudTopicOpt = Annotated[
@@ -55,8 +62,9 @@ def say(*lines: str) -> None:
 
 
 def fail(message: str, code: int = USER_ERROR) -> NoReturn:
-    """Ends the command: `message` printed as one line, then exit code `code`."""
-    console.print(message, markup=False, highlight=False)
+    """Ends the command: `message` printed as one line (never wrapped, however long its file
+    names), then exit code `code`."""
+    console.print(message, markup=False, highlight=False, soft_wrap=True)
     raise typer.Exit(code) from None
 
 

@@ -11,9 +11,17 @@ import typer
 from offroad.cli import tables
 from offroad.cli.common import SegmenterOpt, TaskOpt, console, say, user_errors
 
+# The longest side a photo is segmented at: a larger one is first downscaled (OpenCV's
+# INTER_AREA, aspect kept), so a 10000 x 10000 photo costs the segmenter what a 2048 x 2048
+# one does; the outputs are at the working size.
+MAX_SIDE = 2048
+
 
 def segment(
-    image: Annotated[Path, typer.Argument(help="A photo (any format OpenCV reads).")],
+    image: Annotated[
+        Path,
+        typer.Argument(help=f"A photo (PNG, JPEG, BMP), segmented at most {MAX_SIDE} px a side."),
+    ],
     segmenter: SegmenterOpt = "classical",
     out: Annotated[Path, typer.Option(help="Folder for the outputs.")] = Path("out/segment"),
     reasoner: Annotated[
@@ -28,7 +36,10 @@ def segment(
     """Segment a photo from the prompt grid, number the masks, and write annotated.png,
     collage.png and masks.npz (masks (K, H, W) bool, ids (K,), anchors (K, 2)); with
     --reasoner, also ask which masks are drivable and write drivable.png and
-    drivable_overlay.png."""
+    drivable_overlay.png. A photo larger than MAX_SIDE pixels a side is downscaled to it
+    first (the output says so), and the outputs are at that size."""
+    import cv2
+
     from offroad.eval.datasets import read_rgb
     from offroad.perception import make_segmenter, segment_frame
     from offroad.perception.pipeline import write_segmentation
@@ -36,6 +47,15 @@ def segment(
     with user_errors(ValueError, TypeError, ImportError):
         rgb = read_rgb(image)
         seg = make_segmenter(segmenter)
+    h, w = rgb.shape[:2]
+    if max(h, w) > MAX_SIDE:
+        scale = MAX_SIDE / max(h, w)
+        size = (max(1, round(w * scale)), max(1, round(h * scale)))
+        rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+        say(
+            f"{image}: downscaled from {w} x {h} to {size[0]} x {size[1]} "
+            f"(at most {MAX_SIDE} a side)"
+        )
     result = segment_frame(seg, rgb)
     with user_errors(ValueError):
         write_segmentation(out, result)
@@ -57,4 +77,3 @@ def segment(
         write_mask(drivable, answer.mask)
         write_atomic(overlay, encode_rgb(drivable_overlay(rgb, answer.mask)))
     say(*tables.answer_lines(answer, thinker.name, drivable, overlay))
-

@@ -18,7 +18,8 @@ A path with `..` or `.` segments (encoded or not), an empty segment (`//etc/pass
 backslash, or one that resolves outside DIR (a symlink pointing out) is refused with a 403. A
 POST must be `application/json`, so that another web site cannot submit a form to it; while the
 server listens on a loopback address, requests must name it in their Host header (no DNS
-rebinding).
+rebinding). An image file that cannot be read (truncated, larger than `MAX_PIXELS` by its
+header, not an image) is checked before decoding and answered with a 422 naming the file.
 """
 
 from __future__ import annotations
@@ -282,12 +283,16 @@ class LabelHandler(BaseHTTPRequestHandler):
             raise RequestError(
                 HTTPStatus.METHOD_NOT_ALLOWED, f"method: {path!r} expects {wanted}, got {method}"
             )
-        if action is None:
-            self._json(self._view(index))
-        elif action == "annotated.png":
-            self._send(HTTPStatus.OK, session.annotated_png(index), "image/png")
-        elif action == "truth.png":
-            self._send(HTTPStatus.OK, session.overlay_png(index), "image/png")
+        if action in (None, "annotated.png", "truth.png"):
+            try:  # the image is read (and checked) on first use: a bad file is the client's 422
+                if action is None:
+                    self._json(self._view(index))
+                elif action == "annotated.png":
+                    self._send(HTTPStatus.OK, session.annotated_png(index), "image/png")
+                else:
+                    self._send(HTTPStatus.OK, session.overlay_png(index), "image/png")
+            except ValueError as e:
+                raise RequestError(HTTPStatus.UNPROCESSABLE_ENTITY, str(e)) from None
         else:
             body = self._body()
             try:
