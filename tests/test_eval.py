@@ -521,3 +521,87 @@ def test_eval_bounds_reads_each_shared_dataset_present(tmp_path: Path) -> None:
     for name, bounds in rows.items():
         assert bounds, name
         assert all(0.0 <= b.single <= b.best3 <= b.any_union <= 1.0 for b in bounds), name
+
+
+# --- bad samples: one line naming the file, or skipped with --skip-bad --------------------------
+
+
+def spoil(root: Path, kind: str) -> tuple[str, str]:
+    """Spoils image `two` of the quadrant dataset in one way; returns the file's name and the
+    words the error must contain."""
+    if kind == "truncated":
+        path = root / "images" / "two.png"
+        path.write_bytes(path.read_bytes()[:200])
+        return "images/two.png", "truncated"
+    if kind == "size":
+        write_gray(root / "masks" / "two.png", np.zeros((40, 60), np.uint8))
+        return "masks/two.png", "is 60 x 40, its image"
+    write_rgb(root / "masks" / "two.png", np.zeros((100, 100, 3), np.uint8))
+    return "masks/two.png", "expected a one-channel image"
+
+
+EVAL_ARGS = {
+    "seg": ["--reasoner", "oracle"],
+    "prompts": ["--reasoner", "oracle", "--repeats", "1"],
+}
+
+
+@pytest.mark.parametrize("command", ["seg", "prompts"])
+@pytest.mark.parametrize("kind", ["truncated", "size", "channels"])
+def test_cli_eval_names_a_bad_sample_in_one_line(
+    quadrants: Path, tmp_path: Path, command: str, kind: str
+) -> None:
+    file, words = spoil(quadrants, kind)
+    args = ["eval", command, "--dataset", "generic", "--root", str(quadrants)]
+    args += [*EVAL_ARGS[command], "--out", str(tmp_path / "out")]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 2, result.output
+    last = result.output.strip().splitlines()[-1]
+    assert words in last and file in last and "--skip-bad" in last, result.output
+    assert "Traceback" not in result.output and "TaskError" not in result.output
+
+
+@pytest.mark.parametrize("command", ["seg", "prompts"])
+@pytest.mark.parametrize("kind", ["truncated", "size", "channels"])
+def test_cli_eval_skip_bad_goes_on_and_reports_what_it_skipped(
+    quadrants: Path, tmp_path: Path, command: str, kind: str
+) -> None:
+    file, words = spoil(quadrants, kind)
+    out = tmp_path / "out"
+    args = ["eval", command, "--dataset", "generic", "--root", str(quadrants)]
+    args += [*EVAL_ARGS[command], "--out", str(out), "--skip-bad"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    flat = " ".join(result.output.split())
+    assert "skipped 1 bad image(s):" in flat and "two: " in flat and words in flat
+    report = json.loads((out / f"{command}.json").read_text())
+    assert [k["name"] for k in report["skipped"]] == ["two"]
+    assert words in report["skipped"][0]["reason"] and file in report["skipped"][0]["reason"]
+    names = {r["name"] if command == "seg" else r["image"] for r in report["rows"]}
+    assert names == {"one"}
+    md = (out / f"{command}.md").read_text()
+    assert "Skipped 1 bad image(s)" in md and words in md
+
+
+def test_eval_seg_library_raises_bad_sample_in_worker_processes(
+    quadrants: Path, tmp_path: Path
+) -> None:
+    """With worker processes too, a bad sample is a `BadSample` (a ValueError) naming the file,
+    not a `TaskError`."""
+    spoil(quadrants, "truncated")
+    settings = evseg.SegSettings("generic", str(quadrants), None, "classical", "oracle")
+    with pytest.raises(datasets.BadSample, match=r"two\.png is truncated"):
+        evseg.evaluate(settings, tmp_path / "out", workers=2)
+
+
+def test_cli_eval_bounds_names_a_bad_sample_in_one_line(tmp_path: Path) -> None:
+    """`eval bounds` reads the same files: a truncated image is one line naming it, exit 2."""
+    orfd = tmp_path / "data" / "orfd"
+    write_rgb(orfd / "image_data" / "a.png", np.full((30, 40, 3), 90, np.uint8))
+    write_gray(orfd / "gt_image" / "a_fillcolor.png", np.zeros((30, 40), np.uint8))
+    image = orfd / "image_data" / "a.png"
+    image.write_bytes(image.read_bytes()[:60])
+    bad = runner.invoke(app, ["eval", "bounds", "--data", str(tmp_path / "data")])
+    assert bad.exit_code == 2, bad.output
+    lines = bad.output.strip().splitlines()
+    assert len(lines) == 1 and "a.png is truncated" in lines[0]

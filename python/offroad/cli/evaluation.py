@@ -19,6 +19,7 @@ from offroad.cli.common import (
     RayOpt,
     RootOpt,
     SegmenterOpt,
+    SkipBadOpt,
     TaskOpt,
     WorkersOpt,
     console,
@@ -37,12 +38,22 @@ R = TypeVar("R")
 
 def _run(title: str, evaluate: Callable[..., R], settings: object, folder: Path, **kw: Any) -> R:
     """`evaluate(settings, folder, **kw)` under the images' progress bar, its user errors
-    (bad settings, a missing backend) printed as one line."""
-    with (
-        user_errors(ValueError, TypeError, ImportError, prefix="error: "),
-        progress.images(title) as bar,
-    ):
-        return evaluate(settings, folder, on_start=bar.on_start, on_row=bar.on_row, **kw)
+    (bad settings, a missing backend, a bad sample) printed as one line."""
+    from offroad.eval.datasets import BadSample
+
+    try:
+        with progress.images(title) as bar:
+            return evaluate(settings, folder, on_start=bar.on_start, on_row=bar.on_row, **kw)
+    except BadSample as e:
+        fail(f"error: {e} (--skip-bad goes on without it)")
+    except (ValueError, TypeError, ImportError) as e:
+        fail(f"error: {e}")
+
+
+def say_skipped(skipped: list[Any]) -> None:
+    """The images a run skipped (with --skip-bad) and why, one line each."""
+    if skipped:
+        say(f"skipped {len(skipped)} bad image(s):", *(f"  {k.name}: {k.reason}" for k in skipped))
 
 
 def dataset_root(dataset: str, root: Path | None) -> str:
@@ -82,8 +93,9 @@ def eval_bounds(
     root = data if data is not None else datasets.default_root()
     if not root.is_dir():
         fail(f"no data under {root} (pass --data DIR)")
-    seg = make_segmenter(segmenter)
-    rows = ev.evaluate_datasets(seg, root)
+    with user_errors(ValueError, TypeError, ImportError, prefix="error: "):
+        seg = make_segmenter(segmenter)
+        rows = ev.evaluate_datasets(seg, root)
     console.print(tables.bounds(seg.name, root, rows))
 
 
@@ -125,6 +137,7 @@ def eval_seg(
     ray: RayOpt = None,
     fresh: FreshOpt = False,
     limit: LimitOpt = None,
+    skip_bad: SkipBadOpt = False,
 ) -> None:
     """The drivable-area IoU of segmenter + prompt + reasoner on a labelled dataset: per image
     and summed (ORFD's convention), with the time of each stage; resumable."""
@@ -148,8 +161,10 @@ def eval_seg(
         ray=ray,
         fresh=fresh,
         limit=limit,
+        skip_bad=skip_bad,
     )
     console.print(tables.seg_summary(dataset, reasoner, report.summary))
+    say_skipped(report.skipped)
     say(
         f"wrote {folder / 'seg.md'}, {folder / 'seg.json'}, {folder / 'seg.csv'}"
         + (f"; masks in {save_masks}" if save_masks else "")
@@ -180,6 +195,7 @@ def eval_prompts(
     ray: RayOpt = None,
     fresh: FreshOpt = False,
     limit: LimitOpt = None,
+    skip_bad: SkipBadOpt = False,
 ) -> None:
     """The paper's prompt study: each model on the twelve prompt combinations (format x
     SNP/MNP x design), repeated, scored by the paper's rule; then each model's mIoU and
@@ -205,11 +221,11 @@ def eval_prompts(
         ray=ray,
         fresh=fresh,
         limit=limit,
+        skip_bad=skip_bad,
     )
     console.print(
-        tables.text_table(
-            f"prompt study: {dataset}, total score / images", *ev.score_table(report)
-        )
+        tables.text_table(f"prompt study: {dataset}, total score / images", *ev.score_table(report))
     )
     console.print(tables.text_table("each model at its best prompt", *ev.best_table(report)))
+    say_skipped(report.skipped)
     say(f"wrote {folder / 'prompts.md'}, {folder / 'prompts.json'}, {folder / 'prompts.csv'}")

@@ -188,6 +188,19 @@ def _read_gray(path: Path, what: str) -> np.ndarray:
     return values
 
 
+class BadSample(ValueError):
+    """A sample whose files cannot be used: unreadable, truncated, too large, a mask of another
+    size than its image or with more than one channel. The message names the file."""
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A sample an evaluation run left out (with `skip_bad`), and why."""
+
+    name: str
+    reason: str
+
+
 def _name(root: Path, image: Path) -> str:
     return image.relative_to(root).with_suffix("").as_posix()
 
@@ -216,6 +229,16 @@ class Dataset:
                 f"{image.shape[0]}"
             )
         return Frame(sample.name, image, drivable)
+
+    def load_checked(self, sample: Sample) -> Frame:
+        """`load(sample)`, its file errors raised as `BadSample` (so that a run can tell a bad
+        sample from a bad setting)."""
+        try:
+            return self.load(sample)
+        except BadSample:
+            raise
+        except ValueError as e:
+            raise BadSample(str(e)) from None
 
     def frames(self) -> Iterator[Frame]:
         for s in self.samples():

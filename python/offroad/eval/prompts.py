@@ -21,7 +21,9 @@ total over the images, out of their number (the paper's first table). Per model,
 combination, it also gives the mIoU of the answers and the mean inference time (the second).
 Each image is one task: it is segmented once, with the pipeline's defaults, and every
 combination not yet done is asked about it. Rows are kept in `OUT/rows.jsonl` as each image
-finishes (a rerun resumes) and the reports go to `OUT/prompts.md`, `.json` and `.csv`.
+finishes (a rerun resumes) and the reports go to `OUT/prompts.md`, `.json` and `.csv`. A bad
+sample stops the run with a `BadSample` naming the file; with `skip_bad` the run goes on and
+the reports list each image skipped and why, as `eval seg`'s do.
 """
 
 from __future__ import annotations
@@ -34,9 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from offroad.eval.datasets import Dataset, Sample, open_dataset
+from offroad.eval.datasets import BadSample, Dataset, Sample, Skipped, open_dataset
 from offroad.eval.records import RunLog, markdown_table
-from offroad.eval.seg import Segmenters
+from offroad.eval.seg import Segmenters, run_checked, skipped_table
 from offroad.files import write_atomic, write_csv, write_json
 from offroad.perception.masks import Regions, iou
 from offroad.perception.pipeline import Segmentation, segment_frame
@@ -155,12 +157,19 @@ class StudyTask:
     combinations: tuple[tuple[str, str], ...]
     # Reasoner objects instead of some model specs (in this process only, e.g. for tests).
     reasoners: dict[str, Reasoner] = field(default_factory=dict)
+    skip_bad: bool = False
 
 
-def run_image(task: StudyTask, segmenters: Segmenters) -> list[StudyRow]:
+def run_image(task: StudyTask, segmenters: Segmenters) -> list[StudyRow] | Skipped:
     """The task's image, segmented once (the segmenter from `segmenters`), and each of its
-    combinations on it."""
-    frame = task.dataset.load(task.sample)
+    combinations on it. A bad sample raises `BadSample`, or with `skip_bad` is returned as
+    `Skipped`."""
+    try:
+        frame = task.dataset.load_checked(task.sample)
+    except BadSample as e:
+        if task.skip_bad:
+            return Skipped(task.sample.name, str(e))
+        raise
     seg = segment_frame(segmenters(task.settings.segmenter), frame.image)
     return [
         run_combination(task, seg, frame.image, frame.drivable, model, prompt)
@@ -208,6 +217,7 @@ class StudyReport:
     settings: StudySettings
     rows: list[StudyRow]
     cells: dict[str, dict[str, Cell]]  # model -> prompt -> cell
+    skipped: list[Skipped] = field(default_factory=list)
 
     def best(self, model: str) -> tuple[str, Cell]:
         """The model's best prompt: the highest total (then the higher mIoU, then the order of
@@ -246,11 +256,14 @@ def evaluate(
     fresh: bool = False,
     limit: int | None = None,
     reasoners: dict[str, Reasoner] | None = None,
+    skip_bad: bool = False,
     on_start: Callable[[int, int], None] | None = None,
-    on_row: Callable[[StudyRow], None] | None = None,
+    on_row: Callable[[StudyRow | Skipped], None] | None = None,
 ) -> StudyReport:
     """Runs (or resumes) the study; `reasoners` may give objects for some of the specs (used in
-    this process only). Writes `out/prompts.{md,json,csv}`."""
+    this process only). Writes `out/prompts.{md,json,csv}`. A bad sample raises `BadSample`
+    naming its file; with `skip_bad` the run goes on without it and the report lists it
+    (`on_row` gets a `Skipped` once per combination it would have had)."""
     settings.check(reasoners or {})
     if limit is not None and limit < 1:
         raise ValueError(f"limit: expected a number of images >= 1, got {limit!r}")
@@ -262,31 +275,36 @@ def evaluate(
     combinations = [(m, p) for m in settings.reasoners for p in settings.prompts]
     tasks = []
     for sample in samples:
-        left = tuple(
-            (m, p) for m, p in combinations if f"{m}|{p}|{sample.name}" not in log.done
-        )
+        left = tuple((m, p) for m, p in combinations if f"{m}|{p}|{sample.name}" not in log.done)
         if left:
-            tasks.append(StudyTask(dataset, sample, settings, left, reasoners or {}))
+            tasks.append(StudyTask(dataset, sample, settings, left, reasoners or {}, skip_bad))
     total = len(samples) * len(combinations)
     if on_start is not None:
         on_start(total, total - sum(len(t.combinations) for t in tasks))
 
-    def done(_: int, rows: list[StudyRow]) -> None:
+    skipped: list[Skipped] = []
+
+    def done(i: int, rows: list[StudyRow] | Skipped) -> None:
+        if isinstance(rows, Skipped):
+            skipped.append(rows)
+            for _ in tasks[i].combinations:
+                if on_row is not None:
+                    on_row(rows)
+            return
         for row in rows:
             log.add(row.key, asdict(row))
             if on_row is not None:
                 on_row(row)
 
-    from offroad.parallel import run_tasks
-
     run = functools.partial(run_image, segmenters=Segmenters())
-    run_tasks(run, tasks, workers=workers, ray=ray, on_done=done)
+    run_checked(run, tasks, workers=workers, ray=ray, on_done=done)
     rows = [
         StudyRow(**log.done[f"{m}|{p}|{sample.name}"])
         for sample in samples
         for m, p in combinations
+        if f"{m}|{p}|{sample.name}" in log.done
     ]
-    report = StudyReport(settings, rows, tabulate(settings, rows))
+    report = StudyReport(settings, rows, tabulate(settings, rows), skipped)
     write_reports(report, out)
     return report
 
@@ -330,6 +348,7 @@ def markdown(report: StudyReport) -> str:
             markdown_table(*best_table(report)),
             "",
         ]
+        + ([skipped_table(report.skipped), ""] if report.skipped else [])
     )
 
 
@@ -344,6 +363,7 @@ def write_reports(report: StudyReport, out: Path) -> None:
             },
             "best": {m: report.best(m)[0] for m in report.settings.reasoners},
             "rows": [asdict(r) for r in report.rows],
+            "skipped": [asdict(k) for k in report.skipped],
         },
     )
     write_csv(

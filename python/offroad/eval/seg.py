@@ -16,6 +16,10 @@ are the same whichever process or machine computes them.
 A run keeps its rows in `OUT/rows.jsonl` as they finish; rerunning with the same settings and
 `--out` resumes it. The reports go to `OUT/seg.md`, `OUT/seg.json` and `OUT/seg.csv`. A run
 builds each segmenter once (`Segmenters`; once per task in worker processes).
+
+A bad sample (an unreadable or truncated image, a mask of another size or with three channels)
+stops the run with a `BadSample` naming the file; with `skip_bad` the run goes on without it,
+and the reports list each image skipped and why (a later run tries it again).
 """
 
 from __future__ import annotations
@@ -23,13 +27,13 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from offroad.eval.datasets import Dataset, Sample, open_dataset
+from offroad.eval.datasets import BadSample, Dataset, Sample, Skipped, open_dataset
 from offroad.eval.records import RunLog, markdown_table
 from offroad.files import write_atomic, write_csv, write_json
 from offroad.files import write_mask as save_mask
@@ -84,6 +88,7 @@ class Task:
     sample: Sample
     settings: SegSettings
     save_masks: str | None
+    skip_bad: bool = False
 
 
 class Segmenters:
@@ -115,11 +120,17 @@ def iou_of(tp: int, fp: int, fn: int) -> float:
     return tp / (tp + fp + fn) if tp + fp + fn else 1.0
 
 
-def run_image(task: Task, segmenters: Segmenters) -> Row:
+def run_image(task: Task, segmenters: Segmenters) -> Row | Skipped:
     """One image through segmentation (the segmenter from `segmenters`) and the reasoner
-    (`best_of` times); saves the kept mask under `save_masks` when asked."""
+    (`best_of` times); saves the kept mask under `save_masks` when asked. A bad sample raises
+    `BadSample`, or with `skip_bad` is returned as `Skipped`."""
     s = task.settings
-    frame = task.dataset.load(task.sample)
+    try:
+        frame = task.dataset.load_checked(task.sample)
+    except BadSample as e:
+        if task.skip_bad:
+            return Skipped(task.sample.name, str(e))
+        raise
     t = time.perf_counter()
     segmentation: Segmentation = segment_frame(segmenters(s.segmenter), frame.image)
     segment_s = time.perf_counter() - t
@@ -198,6 +209,7 @@ class Report:
     rows: list[Row]
     summary: Summary
     resumed: int
+    skipped: list[Skipped] = field(default_factory=list)
 
 
 def evaluate(
@@ -209,12 +221,14 @@ def evaluate(
     fresh: bool = False,
     save_masks: Path | None = None,
     limit: int | None = None,
+    skip_bad: bool = False,
     on_start: Callable[[int, int], None] | None = None,
-    on_row: Callable[[Row], None] | None = None,
+    on_row: Callable[[Row | Skipped], None] | None = None,
 ) -> Report:
     """Runs (or resumes) the evaluation `settings` names, keeping rows in `out/rows.jsonl` and
     writing the reports to `out/`. `on_start(total, already_done)` and `on_row(row)` report
-    progress."""
+    progress (`on_row` gets a `Skipped` for an image left out). A bad sample raises `BadSample`
+    naming its file; with `skip_bad` the run goes on and the report lists it."""
     settings.check()
     if limit is not None and limit < 1:
         raise ValueError(f"limit: expected a number of images >= 1, got {limit!r}")
@@ -225,21 +239,49 @@ def evaluate(
     if on_start is not None:
         on_start(len(samples), len(samples) - len(todo))
     masks = str(save_masks) if save_masks is not None else None
-    tasks = [Task(dataset, s, settings, masks) for s in todo]
+    tasks = [Task(dataset, s, settings, masks, skip_bad) for s in todo]
+    skipped: list[Skipped] = []
 
-    def done(_: int, row: Row) -> None:
-        log.add(row.name, asdict(row))
+    def done(_: int, row: Row | Skipped) -> None:
+        if isinstance(row, Skipped):
+            skipped.append(row)
+        else:
+            log.add(row.name, asdict(row))
         if on_row is not None:
             on_row(row)
 
-    from offroad.parallel import run_tasks
-
     run = functools.partial(run_image, segmenters=Segmenters())
-    run_tasks(run, tasks, workers=workers, ray=ray, on_done=done)
-    rows = [Row(**log.done[s.name]) for s in samples]
-    report = Report(settings, rows, summarize(rows, settings.best_of), len(samples) - len(todo))
+    run_checked(run, tasks, workers=workers, ray=ray, on_done=done)
+    rows = [Row(**log.done[s.name]) for s in samples if s.name in log.done]
+    report = Report(
+        settings, rows, summarize(rows, settings.best_of), len(samples) - len(todo), skipped
+    )
     write_reports(report, out)
     return report
+
+
+def run_checked(fn: Callable[[Any], Any], tasks: Sequence[Any], **kw: Any) -> None:
+    """`run_tasks(fn, tasks, **kw)`, a task's `BadSample` raised as it is (one message naming
+    the file) instead of inside the `TaskError`."""
+    from offroad.parallel import TaskError, run_tasks
+
+    try:
+        run_tasks(fn, tasks, **kw)
+    except TaskError as e:
+        if isinstance(e.error, BadSample):
+            raise BadSample(str(e.error)) from None
+        raise
+
+
+def skipped_table(skipped: Sequence[Skipped]) -> str:
+    """The images a run skipped, as markdown: a heading line and a table (image, why)."""
+    return "\n".join(
+        [
+            f"Skipped {len(skipped)} bad image(s) (skip_bad):",
+            "",
+            markdown_table(("image", "why"), [(k.name, k.reason) for k in skipped]),
+        ]
+    )
 
 
 def write_reports(report: Report, out: Path) -> None:
@@ -251,6 +293,7 @@ def write_reports(report: Report, out: Path) -> None:
             "settings": asdict(report.settings),
             "summary": asdict(report.summary) | {"label": report.summary.label},
             "rows": [asdict(r) for r in report.rows],
+            "skipped": [asdict(k) for k in report.skipped],
         },
     )
     write_csv(out / "seg.csv", [asdict(r) for r in report.rows])
@@ -315,4 +358,6 @@ def markdown(report: Report, per_image_max: int = 50) -> str:
                 ],
             ),
         ]
+    if report.skipped:
+        parts += ["", skipped_table(report.skipped)]
     return "\n".join(parts) + "\n"
