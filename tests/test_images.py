@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 
 from offroad.cli import app
 from offroad.eval import datasets
+from offroad.files import MAX_PIXELS, check_image_file
 
 
 def huge_header_png(path: Path, width: int = 100_000, height: int = 100_000) -> Path:
@@ -65,7 +66,7 @@ def test_read_rgb_refuses_bad_files(tmp_path: Path, kind: str) -> None:
         datasets.read_rgb(path)
     assert str(path) in str(e.value)
     with pytest.raises(ValueError, match=words):
-        datasets.check_image(path)
+        check_image_file(path)
 
 
 def test_huge_header_is_refused_before_decoding(tmp_path: Path) -> None:
@@ -75,14 +76,14 @@ def test_huge_header_is_refused_before_decoding(tmp_path: Path) -> None:
     small = huge_header_png(tmp_path / "wide.png", 16_000, 10_000)
     with pytest.raises(ValueError, match="16000 x 10000 = 160000000 pixels"):
         datasets.read_rgb(small)
-    with pytest.raises(ValueError, match=f"more than the {datasets.MAX_PIXELS} pixels"):
+    with pytest.raises(ValueError, match=f"more than the {MAX_PIXELS} pixels"):
         datasets.read_rgb(path)
 
 
 def test_good_files_still_read(tmp_path: Path) -> None:
     for name in ("a.png", "a.jpg", "a.bmp"):
         p = photo(tmp_path / name)
-        assert datasets.check_image(p) == (160, 120)
+        assert check_image_file(p) == (160, 120)
         assert datasets.read_rgb(p).shape == (120, 160, 3)
 
 
@@ -109,9 +110,9 @@ def test_segment_cli_refuses_bad_files(tmp_path: Path, kind: str) -> None:
 
 
 def test_segment_cli_bounds_the_working_size(tmp_path: Path) -> None:
-    """A 10000 x 10000 photo is segmented at a working size of at most `MAX_SIDE`, and the
-    output says so."""
-    from offroad.cli import segment
+    """A 10000 x 10000 photo is segmented at a working size of at most `SEGMENT_MAX_SIDE`, and
+    the output says so."""
+    from offroad.config import SEGMENT_MAX_SIDE
 
     big = tmp_path / "big.png"
     image = np.zeros((10_000, 10_000, 3), np.uint8)
@@ -121,7 +122,38 @@ def test_segment_cli_bounds_the_working_size(tmp_path: Path) -> None:
     out = tmp_path / "out"
     r = CliRunner().invoke(app, ["segment", str(big), "--out", str(out)])
     assert r.exit_code == 0, r.output
-    side = segment.MAX_SIDE
+    side = SEGMENT_MAX_SIDE
     assert f"downscaled from 10000 x 10000 to {side} x {side}" in " ".join(r.output.split())
     masks = np.load(out / "masks.npz")["masks"]
     assert masks.shape[1:] == (side, side)
+
+
+def test_fit_within_keeps_the_aspect_and_small_images() -> None:
+    from offroad.perception.pipeline import fit_within
+
+    small = np.zeros((30, 40, 3), np.uint8)
+    assert fit_within(small, 40) is small
+    assert fit_within(np.zeros((300, 1000, 3), np.uint8), 100).shape == (30, 100, 3)
+    assert fit_within(np.zeros((1000, 3), np.uint8), 10).shape == (10, 1)
+    for bad in (0, -1, 2.5, True):
+        with pytest.raises(ValueError, match="max_side"):
+            fit_within(small, bad)  # type: ignore[arg-type]
+
+
+def test_damaged_saved_masks_and_bag_images_are_refused_cleanly(tmp_path: Path) -> None:
+    """The labelling session starts a draft empty over a damaged saved mask, and a bag's
+    CompressedImage that claims a huge size is a MessageError naming it, both before decoding."""
+    from types import SimpleNamespace
+
+    from label_helpers import make_folder
+    from offroad.label.session import LabelSession
+    from offroad.ros.messages import MessageError, image_to_rgb
+
+    make_folder(tmp_path, 1)
+    (tmp_path / "masks").mkdir(exist_ok=True)
+    huge = huge_header_png(tmp_path / "masks" / "frame_000.png").read_bytes()
+    view = LabelSession(tmp_path).view(0)
+    assert view.states == {} and "unreadable" in view.note
+    msg = SimpleNamespace(format="png", data=np.frombuffer(huge, np.uint8))
+    with pytest.raises(MessageError, match="CompressedImage.*more than"):
+        image_to_rgb(msg)

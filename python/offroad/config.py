@@ -37,6 +37,12 @@ class GridConfig:
         )
 
 
+# The longest side `offroad segment` works at, in pixels: a larger photo is first downscaled
+# (`perception.pipeline.fit_within`), so that a 10000 x 10000 photo costs the segmenter what a
+# 2048 x 2048 one does.
+SEGMENT_MAX_SIDE = 2048
+
+
 @dataclass(frozen=True)
 class PerceptionConfig:
     """The segmentation module (the paper's defaults)."""

@@ -10,11 +10,7 @@ import typer
 
 from offroad.cli import tables
 from offroad.cli.common import SegmenterOpt, TaskOpt, console, say, user_errors
-
-# The longest side a photo is segmented at: a larger one is first downscaled (OpenCV's
-# INTER_AREA, aspect kept), so a 10000 x 10000 photo costs the segmenter what a 2048 x 2048
-# one does; the outputs are at the working size.
-MAX_SIDE = 2048
+from offroad.config import SEGMENT_MAX_SIDE as MAX_SIDE
 
 
 def segment(
@@ -38,24 +34,17 @@ def segment(
     --reasoner, also ask which masks are drivable and write drivable.png and
     drivable_overlay.png. A photo larger than MAX_SIDE pixels a side is downscaled to it
     first (the output says so), and the outputs are at that size."""
-    import cv2
-
     from offroad.eval.datasets import read_rgb
     from offroad.perception import make_segmenter, segment_frame
-    from offroad.perception.pipeline import write_segmentation
+    from offroad.perception.pipeline import fit_within, write_segmentation
 
     with user_errors(ValueError, TypeError, ImportError):
-        rgb = read_rgb(image)
+        photo = read_rgb(image)
         seg = make_segmenter(segmenter)
-    h, w = rgb.shape[:2]
-    if max(h, w) > MAX_SIDE:
-        scale = MAX_SIDE / max(h, w)
-        size = (max(1, round(w * scale)), max(1, round(h * scale)))
-        rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
-        say(
-            f"{image}: downscaled from {w} x {h} to {size[0]} x {size[1]} "
-            f"(at most {MAX_SIDE} a side)"
-        )
+    rgb = fit_within(photo, MAX_SIDE)
+    if rgb.shape != photo.shape:
+        (h, w), (fh, fw) = photo.shape[:2], rgb.shape[:2]
+        say(f"{image}: downscaled from {w} x {h} to {fw} x {fh} (at most {MAX_SIDE} a side)")
     result = segment_frame(seg, rgb)
     with user_errors(ValueError):
         write_segmentation(out, result)

@@ -36,6 +36,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from offroad.files import check_image_file
+
 RUGD_DRIVABLE = (
     "concrete",
     "asphalt",
@@ -73,99 +75,13 @@ def default_root() -> Path:
     return Path(__file__).resolve().parents[3].parent / "shared" / "data" / "offroad"
 
 
-# The largest image any reader decodes, in pixels (width x height): 150 megapixels, e.g.
-# 12000 x 12000 or 16000 x 9000. Checked from the header before decoding, so a file claiming
-# more (a few bytes can claim 100000 x 100000) is refused instead of allocated.
-MAX_PIXELS = 150_000_000
-
-
-def _png_complete(data: bytes) -> bool:
-    """Whether the PNG's chunks run whole up to an IEND chunk."""
-    at = 8
-    while at + 8 <= len(data):
-        length = int.from_bytes(data[at : at + 4], "big")
-        kind = data[at + 4 : at + 8]
-        at += 12 + length  # length, type, data, CRC
-        if at > len(data):
-            return False
-        if kind == b"IEND":
-            return True
-    return False
-
-
-def _jpeg_complete(data: bytes) -> bool:
-    """Whether the JPEG has an end-of-image marker after its first scan (an EXIF thumbnail's
-    own marker comes before the main image's scan, so it does not count)."""
-    scan = data.find(b"\xff\xda")
-    return scan >= 0 and data.rfind(b"\xff\xd9") > scan
-
-
-def check_image(
-    path: Path | str, data: bytes | None = None, what: str = "image"
-) -> tuple[int, int]:
-    """(width, height) of the image file `path` (its bytes `data` when already read), checked
-    before any decoding: a readable image format, at most `MAX_PIXELS` pixels by its header,
-    and not truncated (PNG up to its IEND chunk, JPEG up to its end-of-image marker, other
-    formats decoded whole by Pillow). A ValueError naming the file and what is wrong
-    otherwise, starting with `what`."""
-    import io
-    import warnings
-
-    from PIL import Image, UnidentifiedImageError
-
-    if data is None:
-        try:
-            data = Path(path).read_bytes()
-        except OSError as e:
-            raise ValueError(f"{what}: cannot read {path}: {e.strerror or e}") from None
-    if not data:
-        raise ValueError(f"{what}: {path} is empty (0 bytes)")
-    try:
-        with warnings.catch_warnings():
-            # Pillow's own decompression-bomb limits: MAX_PIXELS below is the one that counts.
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            with Image.open(io.BytesIO(data)) as im:
-                width, height = im.size
-                kind = im.format
-    except Image.DecompressionBombError:
-        raise ValueError(
-            f"{what}: {path} claims more pixels by its header than Pillow decodes, more than "
-            f"the {MAX_PIXELS} pixels an image may have"
-        ) from None
-    except (UnidentifiedImageError, OSError, SyntaxError, ValueError):
-        raise ValueError(
-            f"{what}: cannot read {path} as an image (not a format Pillow reads)"
-        ) from None
-    if width < 1 or height < 1:
-        raise ValueError(f"{what}: {path} claims {width} x {height} pixels")
-    if width * height > MAX_PIXELS:
-        raise ValueError(
-            f"{what}: {path} is {width} x {height} = {width * height} pixels, more than the "
-            f"{MAX_PIXELS} pixels an image may have"
-        )
-    if kind == "PNG":
-        complete = _png_complete(data)
-    elif kind == "JPEG":
-        complete = _jpeg_complete(data)
-    else:
-        try:
-            with Image.open(io.BytesIO(data)) as im:
-                im.load()
-            complete = True
-        except (OSError, SyntaxError, ValueError):
-            complete = False
-    if not complete:
-        raise ValueError(f"{what}: {path} is truncated (a {kind} file cut short)")
-    return width, height
-
-
 def _decode(path: Path | str, flags: int, what: str = "image") -> np.ndarray:
-    """The image file `path` decoded by OpenCV with `flags`, after `check_image`."""
+    """The image file `path` decoded by OpenCV with `flags`, after `check_image_file`."""
     try:
         data = Path(path).read_bytes()
     except OSError as e:
         raise ValueError(f"{what}: cannot read {path}: {e.strerror or e}") from None
-    check_image(path, data, what)
+    check_image_file(path, data, what)
     try:
         values = cv2.imdecode(np.frombuffer(data, np.uint8), flags)
     except cv2.error as e:
@@ -176,8 +92,8 @@ def _decode(path: Path | str, flags: int, what: str = "image") -> np.ndarray:
 
 
 def read_rgb(path: Path | str) -> np.ndarray:
-    """An image file as (H, W, 3) uint8 RGB (checked first by `check_image`), or a ValueError
-    naming the file and what is wrong."""
+    """An image file as (H, W, 3) uint8 RGB (checked first by
+    `offroad.files.check_image_file`), or a ValueError naming the file and what is wrong."""
     return cv2.cvtColor(_decode(path, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
 
 

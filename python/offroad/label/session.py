@@ -28,7 +28,7 @@ import numpy as np
 
 from offroad.config import PerceptionConfig
 from offroad.eval.datasets import IMAGE_SUFFIXES, Generic, read_rgb
-from offroad.files import encode_mask, encode_rgb, write_atomic
+from offroad.files import check_image_file, encode_mask, encode_rgb, write_atomic
 from offroad.perception.draw import palette
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter, make_segmenter
@@ -258,7 +258,11 @@ class LabelSession:
         if not path.is_file():
             return Draft({}, None)
         data = path.read_bytes()
-        saved = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        try:
+            check_image_file(path, data, "mask")
+            saved = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        except ValueError:  # a damaged or oversized file: start empty, as for an unreadable one
+            saved = None
         if saved is None or saved.shape != image.shape[:2]:
             got = "unreadable" if saved is None else f"{saved.shape[1]} x {saved.shape[0]}"
             return Draft(

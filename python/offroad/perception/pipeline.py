@@ -8,6 +8,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from offroad.config import PerceptionConfig
@@ -21,6 +22,18 @@ from offroad.perception.masks import (
 )
 from offroad.perception.prompts import prompt_grid
 from offroad.perception.segmenters import Segmenter, check_image
+
+def fit_within(image: np.ndarray, max_side: int) -> np.ndarray:
+    """`image` ((H, W, ...) array) downscaled with OpenCV's INTER_AREA, its aspect kept, so that
+    its longer side is at most `max_side`; `image` itself when it fits already."""
+    if isinstance(max_side, bool) or not isinstance(max_side, int) or max_side < 1:
+        raise ValueError(f"max_side: expected a positive number of pixels, got {max_side!r}")
+    h, w = image.shape[:2]
+    if max(h, w) <= max_side:
+        return image
+    scale = max_side / max(h, w)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from offroad.files import check_image_file
 from offroad.planner import FREE, OCCUPIED, OccupancyGrid
 
 IMAGE = "sensor_msgs/msg/Image"
@@ -98,7 +99,12 @@ def _data(msg: Any) -> np.ndarray:
 def image_to_rgb(msg: Any) -> np.ndarray:
     """A `sensor_msgs/Image` or `CompressedImage` as (H, W, 3) uint8 RGB."""
     if hasattr(msg, "format"):  # CompressedImage
-        raw = cv2.imdecode(_data(msg), cv2.IMREAD_COLOR)
+        data = _data(msg)
+        try:  # its header and integrity first, as for image files
+            check_image_file(f"a CompressedImage ({msg.format!r})", data.tobytes())
+        except ValueError as e:
+            raise MessageError(str(e).removeprefix("image: ")) from None
+        raw = cv2.imdecode(data, cv2.IMREAD_COLOR)
         if raw is None:
             raise MessageError(f"a CompressedImage ({msg.format!r}) that does not decode")
         return cv2.cvtColor(raw, cv2.COLOR_BGR2RGB)
