@@ -424,3 +424,42 @@ def test_cli_demo_records_its_run_as_a_bag(tmp_path: Path) -> None:
     metrics = json.loads((tmp_path / "demo" / "metrics.json").read_text())
     assert metrics["perception_ticks"] == ticks and metrics["reached"]
     assert (tmp_path / "demo" / "animation.gif").stat().st_size > 0
+
+
+def test_bag_commands_refuse_bad_folders_and_tolerances_in_one_line(
+    small_bag: Path, tmp_path: Path
+) -> None:
+    """A folder that is not a bag, an infinite sync tolerance, and an --out that is a file or
+    lies under one: each one line naming the argument, exit 2, nothing written."""
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a folder")
+    cases = [
+        (["bag", "info", str(empty)], "bag: .*without metadata.yaml"),
+        (["bag", "export", str(empty), "--out", str(tmp_path / "e1")], "without metadata.yaml"),
+        (["bag", "run", str(empty), "--out", str(tmp_path / "e2")], "without metadata.yaml"),
+        (
+            ["bag", "run", str(small_bag), "--out", str(tmp_path / "e3")]
+            + ["--sync-tolerance", "inf"],
+            "sync_tolerance: expected a finite number",
+        ),
+        (["bag", "export", str(small_bag), "--out", str(a_file)], "out: .* is a file"),
+        (
+            ["bag", "export", str(small_bag), "--out", str(a_file / "sub")],
+            "out: .*cannot be made: .* is a file",
+        ),
+        (
+            ["bag", "run", str(small_bag), "--out", str(a_file / "sub")],
+            "out: .*cannot be made: .* is a file",
+        ),
+    ]
+    for args, want in cases:
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2, (args, r.output)
+        # one error line (a run's progress bar may stand beside it), no traceback
+        errors = [ln for ln in r.output.splitlines() if re.search(want, ln)]
+        assert len(errors) == 1, (args, r.output)
+        assert "Traceback" not in r.output and isinstance(r.exception, SystemExit), r.output
+    assert not any((tmp_path / n).exists() for n in ("e1", "e2", "e3"))
+    assert a_file.read_text() == "not a folder"

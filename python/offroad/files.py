@@ -21,6 +21,15 @@ _UMASK = os.umask(0o022)  # read once (os.umask can only read by setting), put b
 os.umask(_UMASK)
 
 
+def check_folder(path: Path, arg: str) -> None:
+    """Whether the folder `path` (named by the argument `arg`) can exist: neither it nor any of
+    its parents is a file. A ValueError naming `arg` otherwise; the folder is not made."""
+    for p in (path, *path.parents):
+        if p.exists() and not p.is_dir():
+            what = "is a file" if p == path else f"cannot be made: {p} is a file"
+            raise ValueError(f"{arg}: {path} {what}, expected a folder")
+
+
 def write_atomic(path: Path, data: bytes | str) -> None:
     """Writes `data` to `path` so that `path` holds either its old content or all of `data`,
     never a part: a temporary file in the same folder, flushed to disk, then `os.replace`. The

@@ -23,6 +23,7 @@ from offroad.perception.masks import (
 from offroad.perception.prompts import prompt_grid
 from offroad.perception.segmenters import Segmenter, check_image
 
+
 def fit_within(image: np.ndarray, max_side: int) -> np.ndarray:
     """`image` ((H, W, ...) array) downscaled with OpenCV's INTER_AREA, its aspect kept, so that
     its longer side is at most `max_side`; `image` itself when it fits already."""

@@ -13,6 +13,7 @@ cut short, a topic missing or of the wrong type, a message that does not convert
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from offroad.files import check_folder
 from offroad.ros import messages as m
 
 
@@ -56,8 +58,13 @@ def _open(path: Path) -> Any:
 
     if not path.exists():
         raise BagError(f"bag: no bag at {path}")
-    reader = AnyReader([path], default_typestore=m.humble())
+    if path.is_dir() and not (path / "metadata.yaml").is_file():
+        raise BagError(
+            f"bag: {path} is a folder without metadata.yaml: expected a ROS 2 bag folder "
+            "(metadata.yaml beside its .db3 or .mcap files) or a ROS 1 .bag file"
+        )
     try:
+        reader = AnyReader([path], default_typestore=m.humble())
         reader.open()
     except Exception as e:  # rosbags raises its own error types for every kind of damage
         raise BagError(f"bag: cannot read {path}: {type(e).__name__}: {e}") from e
@@ -68,8 +75,10 @@ class BagInputs:
     """The frames of the bag at `path` (see the module's text). Use as a context manager."""
 
     def __init__(self, path: Path | str, topics: Topics, sync_tolerance: float = 0.05):
-        if not (sync_tolerance >= 0):
-            raise BagError(f"sync_tolerance: expected seconds >= 0, got {sync_tolerance!r}")
+        if not (0 <= sync_tolerance < math.inf):
+            raise BagError(
+                f"sync_tolerance: expected a finite number of seconds >= 0, got {sync_tolerance!r}"
+            )
         self.path = Path(path)
         self.topics = topics
         self.tolerance = int(sync_tolerance * 1e9)
@@ -255,6 +264,10 @@ class BagOutputs:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"out: {self.path} exists (remove it or choose another folder)")
+        try:
+            check_folder(self.path, "out")
+        except ValueError as e:
+            raise BagError(str(e)) from None
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.types = m.MessageTypes()
         writer = Writer(self.path, version=8, storage_plugin=plugins[storage])

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from offroad.files import encode_rgb, write_atomic, write_mask
+from offroad.files import check_folder, encode_rgb, write_atomic, write_mask
 from offroad.ros import messages as m
 from offroad.ros.bag import BagError, BagInputs, BagOutputs, Topics
 from offroad.ros.run import OUTPUTS, Publisher
@@ -45,6 +45,10 @@ def export_frames(bag: Path | str, image_topic: str, out: Path | str, every: int
     """Every `every`-th image of `image_topic` as `out/images/NNNNNN_STAMP.png` (a generic
     dataset without masks yet). An error part-way keeps the images written before it."""
     folder = Path(out) / "images"
+    try:
+        check_folder(Path(out), "out")
+    except ValueError as e:
+        raise BagError(str(e)) from None
     n = 0
     with BagInputs(bag, Topics(image_topic)) as inputs:
         try:
