@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 WORDS = {
@@ -30,7 +30,9 @@ FINAL = re.compile(
     r"^\W*(?:final\s+)?(?:answer|drivable(?:\s+masks?)?|masks?|ids?|result)\s*[:=-]\s*(.+)$",
     re.I | re.M,
 )
-NUMBER = re.compile(r"(?<![\w.])(\d{1,4})(?![\w.]*\d)|\b(" + "|".join(WORDS) + r")\b", re.I)
+# Number words match ASCII letters only: under re.I alone "ſix" (long s) and "fıve" (dotless i)
+# would match too, and name no key of WORDS.
+NUMBER = re.compile(r"(?<![\w.])(\d{1,4})(?![\w.]*\d)|\b(?a:(" + "|".join(WORDS) + r"))\b", re.I)
 FAILURE_ALL = "named every mask"
 FAILURE_NONE = "no drivable area"
 
@@ -58,7 +60,7 @@ def _json_numbers(text: str) -> list[int] | None:
     for blob in reversed(candidates):
         try:
             value = json.loads(blob)
-        except ValueError:
+        except (ValueError, RecursionError):  # not JSON, or nested deeper than json can read
             continue
         found = list(_walk(value))
         if found or isinstance(value, dict | list):
@@ -66,32 +68,31 @@ def _json_numbers(text: str) -> list[int] | None:
     return None
 
 
+KEYS = ("ids", "masks", "mask", "drivable", "drivable_masks", "answer", "regions", "id")
+
+
 def _walk(value: object) -> Iterable[int]:
-    if isinstance(value, bool):
-        return
-    if isinstance(value, int):
-        yield value
-    elif isinstance(value, str):
-        yield from _text_numbers(value)
-    elif isinstance(value, list):
-        for v in value:
-            yield from _walk(v)
-    elif isinstance(value, dict):
-        for key in (
-            "ids",
-            "masks",
-            "mask",
-            "drivable",
-            "drivable_masks",
-            "answer",
-            "regions",
-            "id",
-        ):
-            if key in value:
-                yield from _walk(value[key])
-                return
-        for v in value.values():
-            yield from _walk(v)
+    """The ints in `value`, depth first in order (a dict's first key of KEYS only, if it has
+    one); iterative, so no nesting that json reads can exhaust the stack."""
+    stack: list[Iterator[object]] = [iter([value])]
+    while stack:
+        item = next(stack[-1], _DONE)
+        if item is _DONE:
+            stack.pop()
+        elif isinstance(item, bool):
+            continue
+        elif isinstance(item, int):
+            yield item
+        elif isinstance(item, str):
+            yield from _text_numbers(item)
+        elif isinstance(item, list):
+            stack.append(iter(item))
+        elif isinstance(item, dict):
+            key = next((k for k in KEYS if k in item), None)
+            stack.append(iter([item[key]]) if key is not None else iter(item.values()))
+
+
+_DONE = object()
 
 
 NEGATIVE = re.compile(
