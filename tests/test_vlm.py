@@ -189,6 +189,34 @@ def test_the_cache_replays_answers(tmp_path: Path) -> None:
     assert not cached.choose(q).cache and inner.calls == 3
 
 
+@pytest.mark.parametrize(
+    "text",
+    [
+        "[" * 3000 + "]" * 3000,  # deeper than json reads
+        '{"ids": [1e400], "raw": "", "model": ""}',  # int(inf) overflows
+        '{"ids": [NaN], "raw": "", "model": ""}',
+        '{"ids": ["2"], "raw": "", "model": ""}',
+        '{"ids": [2], "raw": 5, "model": ""}',
+        '{"ids": [2], "raw": "", "model": null}',
+        '{"ids": [2], "raw": "", "model": "", "dropped": "x"}',
+        '{"ids": [2], "raw": "", "model": "", "failure": "made up"}',
+        "[2, 3]",
+        "null",
+    ],
+)
+def test_a_cache_file_not_written_by_the_cache_is_asked_again(tmp_path: Path, text: str) -> None:
+    q, _ = scene_query()
+    inner = Scripted(["2, 3", "4"])
+    cached = Cached(inner, tmp_path)
+    cached.choose(q)
+    (f,) = tmp_path.glob("*.json")
+    f.write_text(text)
+    again = cached.choose(q)
+    assert not again.cache and again.ids == [4] and inner.calls == 2
+    assert cached.choose(q).cache  # rewritten
+    assert [p.name for p in tmp_path.iterdir()] == [f.name]  # no temporary file left
+
+
 def test_specs() -> None:
     assert make_reasoner("oracle").name == "oracle"
     assert make_reasoner("oracle:0.2:7").name == "oracle:0.2:7"

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from offroad.files import write_atomic
 from offroad.vlm.parse import FAILURE_ALL, FAILURE_NONE, judge
 from offroad.vlm.reasoners import Reasoner
 from offroad.vlm.types import Answer, Query
@@ -95,9 +95,9 @@ class Cached:
     def choose(self, query: Query) -> Answer:
         path = self.folder / f"{self.key(query)}.json"
         started = time.perf_counter()
-        try:
-            saved = json.loads(path.read_text())
-            ids = [int(i) for i in saved["ids"] if int(i) in query.ids]
+        saved = _load(path)
+        if saved is not None:
+            ids = [i for i in saved["ids"] if i in query.ids]
             return Answer(
                 ids,
                 query.regions.union(ids),
@@ -105,11 +105,9 @@ class Cached:
                 model=saved["model"],
                 latency=time.perf_counter() - started,
                 cache=True,
-                dropped=saved.get("dropped", []),
-                failure=saved.get("failure"),
+                dropped=saved["dropped"],
+                failure=saved["failure"],
             )
-        except (OSError, ValueError, KeyError, TypeError):
-            pass
         answer = self.reasoner.choose(query)
         if answer.failure in (None, FAILURE_NONE, FAILURE_ALL):
             record = {
@@ -119,9 +117,31 @@ class Cached:
                 "dropped": answer.dropped,
                 "failure": answer.failure,
             }
-            self.folder.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(dir=self.folder, suffix=".tmp")
-            with os.fdopen(fd, "w") as f:
-                json.dump(record, f)
-            os.replace(tmp, path)
+            write_atomic(path, json.dumps(record))
         return answer
+
+
+def _load(path: Path) -> dict[str, Any] | None:
+    """The answer saved in `path`, or None when it is missing, unreadable or not one the cache
+    wrote (JSON too deep to read, ids that are not integers, fields of the wrong type)."""
+    try:
+        saved = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        return None
+    if not isinstance(saved, dict):
+        return None
+    ids, dropped = saved.get("ids"), saved.get("dropped", [])
+    failure = saved.get("failure")
+    if not (
+        _int_list(ids)
+        and _int_list(dropped)
+        and isinstance(saved.get("raw"), str)
+        and isinstance(saved.get("model"), str)
+        and failure in (None, FAILURE_NONE, FAILURE_ALL)
+    ):
+        return None
+    return {**saved, "dropped": dropped, "failure": failure}
+
+
+def _int_list(value: object) -> bool:
+    return isinstance(value, list) and all(type(i) is int for i in value)
