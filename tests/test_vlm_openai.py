@@ -37,7 +37,9 @@ H, W = 48, 64
 @dataclass
 class Step:
     """One scripted reply: `status` and JSON `body` (or `raw` bytes), after `delay` seconds;
-    `drop` closes the connection without replying."""
+    `drop` closes the connection without replying. `length` False sends no Content-Length (the
+    body ends when the connection closes); `chunk` > 0 writes the body that many bytes at a
+    time, `pause` seconds apart, counting what was written in the server's `sent`."""
 
     status: int = 200
     body: Any = None
@@ -45,6 +47,9 @@ class Step:
     headers: dict[str, str] = field(default_factory=dict)
     delay: float = 0.0
     drop: bool = False
+    length: bool = True
+    chunk: int = 0
+    pause: float = 0.0
 
 
 def completion(content: str | None, model: str = "served-model", **message: Any) -> Step:
@@ -80,6 +85,7 @@ class Server:
     def __init__(self) -> None:
         self.steps: list[Step | Callable[[dict[str, Any]], Step]] = []
         self.requests: list[dict[str, Any]] = []
+        self.sent = 0  # body bytes written by chunked steps
         self.stop = threading.Event()
         server = self
 
@@ -108,11 +114,19 @@ class Server:
                 try:
                     self.send_response(step.status)
                     self.send_header("content-type", "application/json")
-                    self.send_header("content-length", str(len(payload)))
+                    if step.length:
+                        self.send_header("content-length", str(len(payload)))
                     for k, v in step.headers.items():
                         self.send_header(k, v)
                     self.end_headers()
-                    self.wfile.write(payload)
+                    if not step.chunk:
+                        self.wfile.write(payload)
+                    for at in range(0, len(payload) if step.chunk else 0, step.chunk or 1):
+                        self.wfile.write(payload[at : at + step.chunk])
+                        self.wfile.flush()
+                        server.sent += len(payload[at : at + step.chunk])
+                        if step.pause and server.stop.wait(step.pause):
+                            break
                 except (BrokenPipeError, ConnectionResetError):
                     pass  # the client gave up (a timeout)
 
@@ -444,6 +458,68 @@ def test_malformed_response_body(server: Server, make: Callable, raw: bytes) -> 
     assert answer.ids == [] and len(server.requests) == 1
 
 
+# -- the size of a reply -------------------------------------------------------------------
+
+
+def big_reply(size: int) -> bytes:
+    """A well-formed completion of about `size` bytes, naming mask 2 at its end."""
+    body = completion("x").body
+    text = json.dumps(body)
+    pad = "3 " * (max(size - len(text), 0) // 2)
+    body["choices"][0]["message"]["content"] = pad + "\nAnswer: 2"
+    return json.dumps(body).encode()
+
+
+def test_a_reply_past_the_default_cap_is_not_read(
+    server: Server, make: Callable, sleeps: list[float]
+) -> None:
+    from offroad.vlm.openai_reasoner import MAX_REPLY_BYTES
+
+    payload = big_reply(50 * 2**20)
+    server.steps = [Step(raw=payload, length=False, chunk=2**16)]
+    reasoner = make(structured=False)
+    assert reasoner.max_reply_bytes == MAX_REPLY_BYTES == 4 * 2**20
+    answer = reasoner.choose(make_query())
+    assert answer.failure == f"reply too large: more than max_reply_bytes={MAX_REPLY_BYTES} bytes"
+    assert answer.ids == [] and not answer.mask.any()
+    assert answer.retries == 0 and sleeps == [] and len(server.requests) == 1  # not asked again
+    time.sleep(0.2)
+    assert server.sent < len(payload) // 2  # it stopped reading: the rest was never sent
+
+
+@pytest.mark.parametrize("length", [True, False])
+def test_the_cap_is_configurable_and_counts_the_body(
+    server: Server, make: Callable, length: bool
+) -> None:
+    server.steps = [
+        Step(raw=big_reply(20_000), length=length),
+        Step(raw=big_reply(9_000), length=length),
+    ]
+    reasoner = make(structured=False, max_reply_bytes=10_000)
+    answer = reasoner.choose(make_query())
+    assert answer.failure == "reply too large: more than max_reply_bytes=10000 bytes"
+    answer = reasoner.choose(make_query())  # under the cap: read
+    assert answer.failure is None and answer.ids == [2]
+
+
+def test_a_compressed_reply_is_capped_as_decoded(server: Server, make: Callable) -> None:
+    import gzip
+
+    payload = gzip.compress(big_reply(50 * 2**20))
+    assert len(payload) < 2**20  # far under the cap as sent
+    server.steps = [Step(raw=payload, headers={"content-encoding": "gzip"})]
+    answer = make(structured=False).choose(make_query())
+    assert answer.failure is not None and answer.failure.startswith("reply too large")
+    assert server.requests[0]["headers"]["accept-encoding"] == "identity"
+
+
+def test_an_error_body_past_the_cap(server: Server, make: Callable) -> None:
+    server.steps = [Step(status=500, raw=b"x" * 20_000)] * 3
+    answer = make(max_reply_bytes=10_000).choose(make_query())
+    assert answer.failure == "reply too large: more than max_reply_bytes=10000 bytes"
+    assert len(server.requests) == 1
+
+
 # -- the key -----------------------------------------------------------------------------
 
 
@@ -560,6 +636,9 @@ def test_base_url_env_is_not_followed(monkeypatch: pytest.MonkeyPatch) -> None:
         ({"structured": "yes"}, "structured"),
         ({"image_format": "gif"}, "image_format"),
         ({"sleep": 0.5}, "sleep"),
+        ({"max_reply_bytes": 0}, "max_reply_bytes"),
+        ({"max_reply_bytes": 1.5}, "max_reply_bytes"),
+        ({"max_reply_bytes": True}, "max_reply_bytes"),
     ],
 )
 def test_bad_constructor_input(kwargs: dict[str, Any], arg: str) -> None:

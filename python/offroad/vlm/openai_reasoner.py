@@ -6,8 +6,8 @@ the reply is constrained by a JSON schema that allows only the drawn ids; an end
 refuses `response_format` is asked again in plain text, and is not offered it again. Retries
 (429, 5xx, timeouts, dropped connections) are done here, with jittered exponential backoff, so
 they can be counted; after the last one the `Answer` names the error: `choose` never raises
-for a bad or missing reply. The API key is read from the environment and never appears in a
-log, an error, an answer or the reasoner's repr.
+for a bad or missing reply, nor reads more of one than `max_reply_bytes`. The API key is read
+from the environment and never appears in a log, an error, an answer or the reasoner's repr.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ JPEG_QUALITY = 95
 BACKOFF_BASE = 0.5  # seconds before the first retry; doubled for each next one
 BACKOFF_MAX = 30.0  # seconds, the longest wait between two tries
 RETRY_AFTER_MAX = 60.0  # seconds: a server's Retry-After is honoured up to this
+MAX_REPLY_BYTES = 4 * 2**20  # the default cap on a reply's body, decoded
 RETRY_STATUS = frozenset({408, 429})  # and every 5xx
 # A refused response_format: the message mentions it (vLLM, llama.cpp, OpenAI and LiteLLM
 # all name the parameter or the feature).
@@ -97,6 +98,44 @@ def _redact_url(url: str) -> str:
     return urlunsplit(parts._replace(netloc=f"***@{host}"))
 
 
+class ReplyTooLarge(Exception):
+    """A reply's body is longer than the reasoner's `max_reply_bytes`."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(f"reply larger than max_reply_bytes={limit} bytes")
+        self.limit = limit
+
+
+def _capped_client(openai: Any, max_bytes: int) -> Any:
+    """An httpx client (the SDK's defaults) that reads a body only up to `max_bytes` decoded
+    bytes: a longer one, by its Content-Length or as it arrives, raises `ReplyTooLarge` and the
+    connection is closed without reading the rest."""
+
+    class CappedClient(openai.DefaultHttpxClient):
+        def send(self, request: Any, *, stream: bool = False, **kwargs: Any) -> Any:
+            response = super().send(request, stream=True, **kwargs)
+            if stream:
+                return response
+            try:
+                length = response.headers.get("content-length", "")
+                encoded = response.headers.get("content-encoding", "identity") != "identity"
+                if length.isdigit() and not encoded and int(length) > max_bytes:
+                    raise ReplyTooLarge(max_bytes)
+                chunks, total = [], 0
+                for chunk in response.iter_bytes():
+                    total += len(chunk)
+                    if total > max_bytes:
+                        raise ReplyTooLarge(max_bytes)
+                    chunks.append(chunk)
+                # What Response.read() stores: the body is then read, as the SDK expects.
+                response._content = b"".join(chunks)
+            finally:
+                response.close()
+            return response
+
+    return CappedClient(headers={"accept-encoding": "identity"})
+
+
 def _check_number(name: str, value: object, low: float, high: float, low_open: bool) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise TypeError(f"{name}: expected a number, got {value!r}")
@@ -118,7 +157,8 @@ class OpenAIReasoner:
     seconds (times a seeded jitter in [0.5, 1.5), at most `BACKOFF_MAX`, at least a server's
     Retry-After) through `sleep`. `temperature`, `top_p` and `seed` are sent except to GPT-5
     and o-series models. `structured` asks for JSON that can name only the drawn ids.
-    `image_format` "png" (lossless) or "jpeg".
+    `image_format` "png" (lossless) or "jpeg". A reply's body longer than `max_reply_bytes`
+    (default `MAX_REPLY_BYTES`, 4 MiB) is not read on: the answer's failure names the limit.
     """
 
     def __init__(
@@ -135,6 +175,7 @@ class OpenAIReasoner:
         structured: bool = True,
         image_format: str = "png",
         backoff_base: float = BACKOFF_BASE,
+        max_reply_bytes: int = MAX_REPLY_BYTES,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         if not isinstance(model, str) or not model.strip() or model != model.strip():
@@ -168,6 +209,14 @@ class OpenAIReasoner:
                 f"image_format: expected one of {sorted(IMAGE_FORMATS)}, got {image_format!r}"
             )
         self.backoff_base = _check_number("backoff_base", backoff_base, 0.0, 60.0, low_open=False)
+        if (
+            isinstance(max_reply_bytes, bool)
+            or not isinstance(max_reply_bytes, int)
+            or max_reply_bytes < 1
+        ):
+            raise ValueError(
+                f"max_reply_bytes: expected an integer >= 1 (bytes), got {max_reply_bytes!r}"
+            )
         if not callable(sleep):
             raise TypeError(f"sleep: expected a function of seconds, got {sleep!r}")
 
@@ -190,6 +239,7 @@ class OpenAIReasoner:
         self.base_url = base_url
         self.api_key_env = api_key_env
         self.max_retries = max_retries
+        self.max_reply_bytes = max_reply_bytes
         self.seed = int(seed)
         self.structured = structured
         self.image_format = image_format
@@ -206,6 +256,7 @@ class OpenAIReasoner:
             api_key=key,
             timeout=self.timeout,
             max_retries=0,
+            http_client=_capped_client(openai, max_reply_bytes),
         )
 
     @property
@@ -278,7 +329,10 @@ class OpenAIReasoner:
 
     def _describe(self, error: Exception) -> str:
         openai = self._openai
-        if isinstance(error, openai.APITimeoutError):
+        too_large = _too_large(error)
+        if too_large is not None:
+            text = f"reply too large: more than max_reply_bytes={too_large.limit} bytes"
+        elif isinstance(error, openai.APITimeoutError):
             text = f"timeout after {self.timeout:g} s"
         elif isinstance(error, openai.APIConnectionError):
             cause = error.__cause__
@@ -293,6 +347,8 @@ class OpenAIReasoner:
 
     def _retryable(self, error: Exception) -> bool:
         openai = self._openai
+        if _too_large(error) is not None:  # the same server would send it again
+            return False
         if isinstance(error, openai.APIConnectionError):  # timeouts included
             return True
         if isinstance(error, openai.APIStatusError):
@@ -378,3 +434,13 @@ class OpenAIReasoner:
             failure=parsed.failure,
             **record,
         )
+
+
+def _too_large(error: BaseException) -> ReplyTooLarge | None:
+    """The `ReplyTooLarge` behind `error` (the SDK wraps it in a connection error), if any."""
+    seen: BaseException | None = error
+    for _ in range(4):
+        if isinstance(seen, ReplyTooLarge) or seen is None:
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
