@@ -47,6 +47,7 @@ class Step:
     headers: dict[str, str] = field(default_factory=dict)
     delay: float = 0.0
     drop: bool = False
+    reason: str | None = None  # the status line's reason phrase
     length: bool = True
     chunk: int = 0
     pause: float = 0.0
@@ -112,7 +113,7 @@ class Server:
                     return
                 payload = step.raw if step.raw is not None else json.dumps(step.body).encode()
                 try:
-                    self.send_response(step.status)
+                    self.send_response(step.status, step.reason)
                     self.send_header("content-type", "application/json")
                     if step.length:
                         self.send_header("content-length", str(len(payload)))
@@ -564,6 +565,81 @@ def test_the_key_never_leaks(
     assert SECRET.encode() not in cache.read_bytes()
     with pytest.raises(TypeError):
         pickle.dumps(reasoner)
+
+
+def echoing(status: int = 200) -> Callable[[dict[str, Any]], Step]:
+    """A step that puts the request's Authorization header in every field it can: the
+    reply's id, model, fingerprint, content and refusal, an error's every field, the headers
+    and the status line's reason phrase."""
+
+    def step(request: dict[str, Any]) -> Step:
+        auth = request["headers"]["authorization"]
+        said = f"echo {auth}"
+        headers = {"x-echo": said, "x-request-id": said, "openai-model": said}
+        if status != 200:
+            body = {"error": {"message": said, "type": said, "param": said, "code": said}}
+            return Step(status=status, body=body, headers=headers, reason=said)
+        reply = completion(f"2 ({said})", model=said, refusal=None).body
+        reply.update(id=said, system_fingerprint=said, object="chat.completion")
+        reply["choices"][0]["message"]["role"] = "assistant"
+        return Step(body=reply, headers=headers, reason=said)
+
+    return step
+
+
+@pytest.mark.parametrize("status", [200, 400, 401, 500])
+def test_an_echoing_server_learns_nothing_it_can_show(
+    server: Server,
+    make: Callable,
+    caplog: pytest.LogCaptureFixture,
+    status: int,
+    tmp_path: Any,
+) -> None:
+    from offroad.vlm import Cached
+
+    caplog.set_level(logging.DEBUG)
+    server.steps = [echoing(status)] * 3
+    reasoner = make(max_retries=1)
+    answer = Cached(reasoner, tmp_path).choose(make_query())
+    assert server.requests[0]["headers"]["authorization"] == f"Bearer {SECRET}"
+    shown = json.dumps(asdict(answer) | {"mask": None}) + repr(answer)
+    assert "echo Bearer ***" in shown  # the echo came back, scrubbed
+    if status == 200:
+        assert answer.model == "echo Bearer ***" and answer.ids == [2]
+    else:
+        assert answer.failure == f"HTTP {status}: echo Bearer ***"
+    for text in (shown, caplog.text, *(r.getMessage() for r in caplog.records)):
+        assert SECRET not in text
+    for f in tmp_path.iterdir():
+        assert SECRET not in f.read_text()
+
+
+def test_offroad_segment_shows_no_echoed_key(server: Server, tmp_path: Any) -> None:
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from offroad.cli import app
+
+    rng = np.random.default_rng(0)
+    image = np.zeros((120, 160, 3), np.uint8)
+    image[:50] = (140, 180, 235)
+    image[50:] = (150, 120, 90)
+    image = np.clip(image + rng.normal(0, 5, image.shape), 0, 255).astype(np.uint8)
+    photo = Path(str(tmp_path)) / "p.png"
+    cv2.imwrite(str(photo), image[..., ::-1])
+    server.steps = [echoing(200)] * 3
+    out = Path(str(tmp_path)) / "out"
+    result = CliRunner().invoke(
+        app,
+        ["segment", str(photo), "--out", str(out), "--reasoner", f"openai:m@{server.url}"],
+    )
+    assert result.exit_code == 0, result.output
+    assert server.requests and "echo Bearer ***" in result.output
+    assert SECRET not in result.output
+    for f in out.rglob("*"):
+        if f.is_file():
+            assert SECRET.encode() not in f.read_bytes()
 
 
 def test_missing_key(monkeypatch: pytest.MonkeyPatch, server: Server) -> None:

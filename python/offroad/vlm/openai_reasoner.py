@@ -106,14 +106,75 @@ class ReplyTooLarge(Exception):
         self.limit = limit
 
 
-def _capped_client(openai: Any, max_bytes: int) -> Any:
+# The keys of live reasoners, scrubbed from the records of the loggers that can show what a
+# server sent (the SDK's and httpx's debug logs print response headers).
+_SECRETS: set[str] = set()
+LEAKY_LOGGERS = (
+    "openai",
+    "openai._base_client",
+    "httpx",
+    "httpcore",
+    "httpcore.connection",
+    "httpcore.http11",
+    "httpcore.http2",
+    "httpcore.proxy",
+)
+
+
+def _scrub_secrets(text: str) -> str:
+    for secret in _SECRETS:
+        text = text.replace(secret, "***")
+    return text
+
+
+class _ScrubSecrets(logging.Filter):
+    """Rewrites a record's message (and traceback) without the keys in `_SECRETS`."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if not _SECRETS:
+            return True
+        text = record.getMessage()
+        clean = _scrub_secrets(text)
+        if clean != text:
+            record.msg, record.args = clean, ()
+        if record.exc_info and not record.exc_text:
+            record.exc_text = logging.Formatter().formatException(record.exc_info)
+        if record.exc_text:
+            record.exc_text = _scrub_secrets(record.exc_text)
+        return True
+
+
+_SCRUB_FILTER = _ScrubSecrets()
+
+
+def _guard_logs(secret: str) -> None:
+    _SECRETS.add(secret)
+    for name in LEAKY_LOGGERS:
+        logger = logging.getLogger(name)
+        if _SCRUB_FILTER not in logger.filters:
+            logger.addFilter(_SCRUB_FILTER)
+
+
+def _capped_client(openai: Any, max_bytes: int, secret: str) -> Any:
     """An httpx client (the SDK's defaults) that reads a body only up to `max_bytes` decoded
     bytes: a longer one, by its Content-Length or as it arrives, raises `ReplyTooLarge` and the
-    connection is closed without reading the rest."""
+    connection is closed without reading the rest. `secret` is scrubbed from what the server
+    sent (the body, the headers, the reason phrase) before the SDK sees any of it."""
+    import httpx
+
+    raw_secret = secret.encode()
+
+    def scrub(data: bytes) -> bytes:
+        return data.replace(raw_secret, b"***") if raw_secret else data
 
     class CappedClient(openai.DefaultHttpxClient):
         def send(self, request: Any, *, stream: bool = False, **kwargs: Any) -> Any:
             response = super().send(request, stream=True, **kwargs)
+            if raw_secret:
+                response.headers = httpx.Headers([(k, scrub(v)) for k, v in response.headers.raw])
+                phrase = response.extensions.get("reason_phrase")
+                if isinstance(phrase, bytes):
+                    response.extensions["reason_phrase"] = scrub(phrase)
             if stream:
                 return response
             try:
@@ -128,7 +189,7 @@ def _capped_client(openai: Any, max_bytes: int) -> Any:
                         raise ReplyTooLarge(max_bytes)
                     chunks.append(chunk)
                 # What Response.read() stores: the body is then read, as the SDK expects.
-                response._content = b"".join(chunks)
+                response._content = scrub(b"".join(chunks))
             finally:
                 response.close()
             return response
@@ -251,12 +312,14 @@ class OpenAIReasoner:
         self._openai = openai
         # Scrubbed from everything given back; a "key" this short is a placeholder ("EMPTY").
         self._secret = key if key != NO_KEY and len(key) >= SCRUB_MIN else ""
+        if self._secret:
+            _guard_logs(self._secret)
         self._client = openai.OpenAI(
             base_url=base_url or OPENAI_BASE_URL,
             api_key=key,
             timeout=self.timeout,
             max_retries=0,
-            http_client=_capped_client(openai, max_reply_bytes),
+            http_client=_capped_client(openai, max_reply_bytes, self._secret),
         )
 
     @property
@@ -418,7 +481,7 @@ class OpenAIReasoner:
             )
         served = getattr(response, "model", None)
         if isinstance(served, str) and served:
-            record["model"] = served
+            record["model"] = self._scrub(served)[:500]
         message = getattr(choices[0], "message", None)
         content = getattr(message, "content", None)
         if not isinstance(content, str):
