@@ -51,6 +51,7 @@ class Step:
     length: bool = True
     chunk: int = 0
     pause: float = 0.0
+    dribble: float = 0.0  # > 0: the whole response, status line first, a byte this often
 
 
 def completion(content: str | None, model: str = "served-model", **message: Any) -> Step:
@@ -112,6 +113,22 @@ class Server:
                     self.close_connection = True
                     return
                 payload = step.raw if step.raw is not None else json.dumps(step.body).encode()
+                if step.dribble:
+                    head = (
+                        "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\n"
+                        f"content-length: {len(payload)}\r\nconnection: close\r\n\r\n"
+                    )
+                    self.close_connection = True
+                    try:
+                        for byte in head.encode() + payload:
+                            self.wfile.write(bytes([byte]))
+                            self.wfile.flush()
+                            server.sent += 1
+                            if server.stop.wait(step.dribble):
+                                break
+                    except (BrokenPipeError, ConnectionResetError):
+                        pass
+                    return
                 try:
                     self.send_response(step.status, step.reason)
                     self.send_header("content-type", "application/json")
@@ -426,6 +443,30 @@ def test_timeout_retried_then_reported(server: Server, make: Callable, sleeps: l
     assert time.perf_counter() - start < 2.5  # did not wait for the slow server
     assert answer.failure == "timeout after 0.3 s"
     assert answer.retries == 2 and len(sleeps) == 2 and len(server.requests) == 3
+
+
+@pytest.mark.parametrize("where", ["headers", "body"])
+def test_timeout_is_for_the_whole_request(
+    server: Server, make: Callable, sleeps: list[float], where: str
+) -> None:
+    """A server that sends a byte now and then, never waiting as long as `timeout` between two,
+    is given `timeout` seconds for the whole reply, not for each read."""
+    slow = (
+        Step(dribble=0.1, body=completion("1").body)
+        if where == "headers"
+        else Step(chunk=1, pause=0.1, body=completion("1").body)
+    )
+    reasoner = make(timeout=1.0, max_retries=1)
+    server.steps = [completion("3"), slow, completion("5"), slow, slow]
+    assert reasoner.choose(make_query()).ids == [3]  # the SDK's first call sets itself up
+    start = time.perf_counter()
+    answer = reasoner.choose(make_query())
+    assert time.perf_counter() - start < 3.0  # the slow reply would take 30 s
+    assert answer.ids == [5] and answer.retries == 1 and len(sleeps) == 1
+    start = time.perf_counter()
+    answer = reasoner.choose(make_query())
+    assert time.perf_counter() - start < 4.0
+    assert answer.failure == "timeout after 1 s" and answer.ids == [] and answer.retries == 1
 
 
 def test_timeout_then_success(server: Server, make: Callable) -> None:

@@ -155,11 +155,19 @@ def _guard_logs(secret: str) -> None:
             logger.addFilter(_SCRUB_FILTER)
 
 
-def _capped_client(openai: Any, max_bytes: int, secret: str) -> Any:
+def _capped_client(openai: Any, max_bytes: int, secret: str, deadline: float) -> Any:
     """An httpx client (the SDK's defaults) that reads a body only up to `max_bytes` decoded
     bytes: a longer one, by its Content-Length or as it arrives, raises `ReplyTooLarge` and the
     connection is closed without reading the rest. `secret` is scrubbed from what the server
-    sent (the body, the headers, the reason phrase) before the SDK sees any of it."""
+    sent (the body, the headers, the reason phrase) before the SDK sees any of it.
+
+    A request ends within `deadline` seconds in all (httpx's timeout is per read, so a server
+    sending a byte now and then would hold it for ever): a timer shuts the connection's socket
+    down, and the request raises httpx's ReadTimeout. Each request opens its own connection
+    (no keep-alive) so that the timer knows the socket."""
+    import socket
+    import threading
+
     import httpx
 
     raw_secret = secret.encode()
@@ -169,6 +177,44 @@ def _capped_client(openai: Any, max_bytes: int, secret: str) -> Any:
 
     class CappedClient(openai.DefaultHttpxClient):
         def send(self, request: Any, *, stream: bool = False, **kwargs: Any) -> Any:
+            ends = time.monotonic() + deadline
+            sockets: list[Any] = []
+            expired = threading.Event()
+
+            def trace(event: str, info: dict[str, Any]) -> None:
+                if event == "connection.connect_tcp.complete":
+                    sock = info["return_value"].get_extra_info("socket")
+                    if sock is not None:
+                        sockets.append(sock)
+                        if expired.is_set():
+                            cut()
+
+            def cut() -> None:
+                expired.set()
+                for sock in sockets:
+                    try:
+                        sock.shutdown(socket.SHUT_RDWR)
+                    except OSError:
+                        pass  # already closed
+
+            request.extensions = {**request.extensions, "trace": trace}
+            timer = threading.Timer(deadline, cut)
+            timer.daemon = True
+            timer.start()
+            try:
+                return self._send_capped(request, stream, ends, **kwargs)
+            except httpx.TimeoutException:
+                raise
+            except Exception as error:
+                if expired.is_set() or time.monotonic() >= ends:
+                    raise httpx.ReadTimeout(
+                        f"no complete reply within {deadline:g} s", request=request
+                    ) from error
+                raise
+            finally:
+                timer.cancel()
+
+        def _send_capped(self, request: Any, stream: bool, ends: float, **kwargs: Any) -> Any:
             response = super().send(request, stream=True, **kwargs)
             if raw_secret:
                 response.headers = httpx.Headers([(k, scrub(v)) for k, v in response.headers.raw])
@@ -184,6 +230,8 @@ def _capped_client(openai: Any, max_bytes: int, secret: str) -> Any:
                     raise ReplyTooLarge(max_bytes)
                 chunks, total = [], 0
                 for chunk in response.iter_bytes():
+                    if time.monotonic() >= ends:
+                        raise httpx.ReadTimeout("past the deadline", request=request)
                     total += len(chunk)
                     if total > max_bytes:
                         raise ReplyTooLarge(max_bytes)
@@ -194,7 +242,10 @@ def _capped_client(openai: Any, max_bytes: int, secret: str) -> Any:
                 response.close()
             return response
 
-    return CappedClient(headers={"accept-encoding": "identity"})
+    return CappedClient(
+        headers={"accept-encoding": "identity"},
+        limits=httpx.Limits(max_connections=100, max_keepalive_connections=0),
+    )
 
 
 def _check_number(name: str, value: object, low: float, high: float, low_open: bool) -> float:
@@ -213,7 +264,8 @@ class OpenAIReasoner:
     variable, so a spec always says where it goes) through the `openai` SDK.
 
     `api_key_env` names the environment variable holding the key (unset: a placeholder, for
-    a local server; an error for OpenAI's own API). `timeout` seconds per try; `max_retries`
+    a local server; an error for OpenAI's own API). `timeout` seconds per try, for all of it
+    (connecting, sending, every read of the reply); `max_retries`
     more tries after a 429, 5xx, timeout or dropped connection, waiting `backoff_base * 2**k`
     seconds (times a seeded jitter in [0.5, 1.5), at most `BACKOFF_MAX`, at least a server's
     Retry-After) through `sleep`. `temperature`, `top_p` and `seed` are sent except to GPT-5
@@ -319,7 +371,7 @@ class OpenAIReasoner:
             api_key=key,
             timeout=self.timeout,
             max_retries=0,
-            http_client=_capped_client(openai, max_reply_bytes, self._secret),
+            http_client=_capped_client(openai, max_reply_bytes, self._secret, self.timeout),
         )
 
     @property
