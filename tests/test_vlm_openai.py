@@ -437,12 +437,14 @@ def test_no_retry_on_other_4xx(server: Server, make: Callable, sleeps: list[floa
 
 
 def test_timeout_retried_then_reported(server: Server, make: Callable, sleeps: list[float]) -> None:
-    server.steps = [Step(delay=3.0, body=completion("1").body)] * 3
+    server.steps = [completion("1")] + [Step(delay=3.0, body=completion("1").body)] * 3
+    reasoner = make(timeout=0.3, max_retries=2)
+    reasoner.choose(make_query())  # the SDK's first call sets itself up (seconds, when busy)
     start = time.perf_counter()
-    answer = make(timeout=0.3, max_retries=2).choose(make_query())
+    answer = reasoner.choose(make_query())
     assert time.perf_counter() - start < 2.5  # did not wait for the slow server
     assert answer.failure == "timeout after 0.3 s"
-    assert answer.retries == 2 and len(sleeps) == 2 and len(server.requests) == 3
+    assert answer.retries == 2 and len(sleeps) == 2 and len(server.requests) == 4
 
 
 @pytest.mark.parametrize("where", ["headers", "body"])
