@@ -37,7 +37,9 @@ H, W = 48, 64
 @dataclass
 class Step:
     """One scripted reply: `status` and JSON `body` (or `raw` bytes), after `delay` seconds;
-    `drop` closes the connection without replying."""
+    `drop` closes the connection without replying. `length` False sends no Content-Length (the
+    body ends when the connection closes); `chunk` > 0 writes the body that many bytes at a
+    time, `pause` seconds apart, counting what was written in the server's `sent`."""
 
     status: int = 200
     body: Any = None
@@ -45,6 +47,11 @@ class Step:
     headers: dict[str, str] = field(default_factory=dict)
     delay: float = 0.0
     drop: bool = False
+    reason: str | None = None  # the status line's reason phrase
+    length: bool = True
+    chunk: int = 0
+    pause: float = 0.0
+    dribble: float = 0.0  # > 0: the whole response, status line first, a byte this often
 
 
 def completion(content: str | None, model: str = "served-model", **message: Any) -> Step:
@@ -80,6 +87,7 @@ class Server:
     def __init__(self) -> None:
         self.steps: list[Step | Callable[[dict[str, Any]], Step]] = []
         self.requests: list[dict[str, Any]] = []
+        self.sent = 0  # body bytes written by chunked steps
         self.stop = threading.Event()
         server = self
 
@@ -105,14 +113,38 @@ class Server:
                     self.close_connection = True
                     return
                 payload = step.raw if step.raw is not None else json.dumps(step.body).encode()
+                if step.dribble:
+                    head = (
+                        "HTTP/1.1 200 OK\r\ncontent-type: application/json\r\n"
+                        f"content-length: {len(payload)}\r\nconnection: close\r\n\r\n"
+                    )
+                    self.close_connection = True
+                    try:
+                        for byte in head.encode() + payload:
+                            self.wfile.write(bytes([byte]))
+                            self.wfile.flush()
+                            server.sent += 1
+                            if server.stop.wait(step.dribble):
+                                break
+                    except (BrokenPipeError, ConnectionResetError):
+                        pass
+                    return
                 try:
-                    self.send_response(step.status)
+                    self.send_response(step.status, step.reason)
                     self.send_header("content-type", "application/json")
-                    self.send_header("content-length", str(len(payload)))
+                    if step.length:
+                        self.send_header("content-length", str(len(payload)))
                     for k, v in step.headers.items():
                         self.send_header(k, v)
                     self.end_headers()
-                    self.wfile.write(payload)
+                    if not step.chunk:
+                        self.wfile.write(payload)
+                    for at in range(0, len(payload) if step.chunk else 0, step.chunk or 1):
+                        self.wfile.write(payload[at : at + step.chunk])
+                        self.wfile.flush()
+                        server.sent += len(payload[at : at + step.chunk])
+                        if step.pause and server.stop.wait(step.pause):
+                            break
                 except (BrokenPipeError, ConnectionResetError):
                     pass  # the client gave up (a timeout)
 
@@ -405,12 +437,38 @@ def test_no_retry_on_other_4xx(server: Server, make: Callable, sleeps: list[floa
 
 
 def test_timeout_retried_then_reported(server: Server, make: Callable, sleeps: list[float]) -> None:
-    server.steps = [Step(delay=3.0, body=completion("1").body)] * 3
+    server.steps = [completion("1")] + [Step(delay=3.0, body=completion("1").body)] * 3
+    reasoner = make(timeout=0.3, max_retries=2)
+    reasoner.choose(make_query())  # the SDK's first call sets itself up (seconds, when busy)
     start = time.perf_counter()
-    answer = make(timeout=0.3, max_retries=2).choose(make_query())
+    answer = reasoner.choose(make_query())
     assert time.perf_counter() - start < 2.5  # did not wait for the slow server
     assert answer.failure == "timeout after 0.3 s"
-    assert answer.retries == 2 and len(sleeps) == 2 and len(server.requests) == 3
+    assert answer.retries == 2 and len(sleeps) == 2 and len(server.requests) == 4
+
+
+@pytest.mark.parametrize("where", ["headers", "body"])
+def test_timeout_is_for_the_whole_request(
+    server: Server, make: Callable, sleeps: list[float], where: str
+) -> None:
+    """A server that sends a byte now and then, never waiting as long as `timeout` between two,
+    is given `timeout` seconds for the whole reply, not for each read."""
+    slow = (
+        Step(dribble=0.1, body=completion("1").body)
+        if where == "headers"
+        else Step(chunk=1, pause=0.1, body=completion("1").body)
+    )
+    reasoner = make(timeout=1.0, max_retries=1)
+    server.steps = [completion("3"), slow, completion("5"), slow, slow]
+    assert reasoner.choose(make_query()).ids == [3]  # the SDK's first call sets itself up
+    start = time.perf_counter()
+    answer = reasoner.choose(make_query())
+    assert time.perf_counter() - start < 3.0  # the slow reply would take 30 s
+    assert answer.ids == [5] and answer.retries == 1 and len(sleeps) == 1
+    start = time.perf_counter()
+    answer = reasoner.choose(make_query())
+    assert time.perf_counter() - start < 4.0
+    assert answer.failure == "timeout after 1 s" and answer.ids == [] and answer.retries == 1
 
 
 def test_timeout_then_success(server: Server, make: Callable) -> None:
@@ -442,6 +500,68 @@ def test_malformed_response_body(server: Server, make: Callable, raw: bytes) -> 
     answer = make().choose(make_query())
     assert answer.failure is not None and answer.failure.startswith("malformed response")
     assert answer.ids == [] and len(server.requests) == 1
+
+
+# -- the size of a reply -------------------------------------------------------------------
+
+
+def big_reply(size: int) -> bytes:
+    """A well-formed completion of about `size` bytes, naming mask 2 at its end."""
+    body = completion("x").body
+    text = json.dumps(body)
+    pad = "3 " * (max(size - len(text), 0) // 2)
+    body["choices"][0]["message"]["content"] = pad + "\nAnswer: 2"
+    return json.dumps(body).encode()
+
+
+def test_a_reply_past_the_default_cap_is_not_read(
+    server: Server, make: Callable, sleeps: list[float]
+) -> None:
+    from offroad.vlm.openai_reasoner import MAX_REPLY_BYTES
+
+    payload = big_reply(50 * 2**20)
+    server.steps = [Step(raw=payload, length=False, chunk=2**16)]
+    reasoner = make(structured=False)
+    assert reasoner.max_reply_bytes == MAX_REPLY_BYTES == 4 * 2**20
+    answer = reasoner.choose(make_query())
+    assert answer.failure == f"reply too large: more than max_reply_bytes={MAX_REPLY_BYTES} bytes"
+    assert answer.ids == [] and not answer.mask.any()
+    assert answer.retries == 0 and sleeps == [] and len(server.requests) == 1  # not asked again
+    time.sleep(0.2)
+    assert server.sent < len(payload) // 2  # it stopped reading: the rest was never sent
+
+
+@pytest.mark.parametrize("length", [True, False])
+def test_the_cap_is_configurable_and_counts_the_body(
+    server: Server, make: Callable, length: bool
+) -> None:
+    server.steps = [
+        Step(raw=big_reply(20_000), length=length),
+        Step(raw=big_reply(9_000), length=length),
+    ]
+    reasoner = make(structured=False, max_reply_bytes=10_000)
+    answer = reasoner.choose(make_query())
+    assert answer.failure == "reply too large: more than max_reply_bytes=10000 bytes"
+    answer = reasoner.choose(make_query())  # under the cap: read
+    assert answer.failure is None and answer.ids == [2]
+
+
+def test_a_compressed_reply_is_capped_as_decoded(server: Server, make: Callable) -> None:
+    import gzip
+
+    payload = gzip.compress(big_reply(50 * 2**20))
+    assert len(payload) < 2**20  # far under the cap as sent
+    server.steps = [Step(raw=payload, headers={"content-encoding": "gzip"})]
+    answer = make(structured=False).choose(make_query())
+    assert answer.failure is not None and answer.failure.startswith("reply too large")
+    assert server.requests[0]["headers"]["accept-encoding"] == "identity"
+
+
+def test_an_error_body_past_the_cap(server: Server, make: Callable) -> None:
+    server.steps = [Step(status=500, raw=b"x" * 20_000)] * 3
+    answer = make(max_reply_bytes=10_000).choose(make_query())
+    assert answer.failure == "reply too large: more than max_reply_bytes=10000 bytes"
+    assert len(server.requests) == 1
 
 
 # -- the key -----------------------------------------------------------------------------
@@ -488,6 +608,81 @@ def test_the_key_never_leaks(
     assert SECRET.encode() not in cache.read_bytes()
     with pytest.raises(TypeError):
         pickle.dumps(reasoner)
+
+
+def echoing(status: int = 200) -> Callable[[dict[str, Any]], Step]:
+    """A step that puts the request's Authorization header in every field it can: the
+    reply's id, model, fingerprint, content and refusal, an error's every field, the headers
+    and the status line's reason phrase."""
+
+    def step(request: dict[str, Any]) -> Step:
+        auth = request["headers"]["authorization"]
+        said = f"echo {auth}"
+        headers = {"x-echo": said, "x-request-id": said, "openai-model": said}
+        if status != 200:
+            body = {"error": {"message": said, "type": said, "param": said, "code": said}}
+            return Step(status=status, body=body, headers=headers, reason=said)
+        reply = completion(f"2 ({said})", model=said, refusal=None).body
+        reply.update(id=said, system_fingerprint=said, object="chat.completion")
+        reply["choices"][0]["message"]["role"] = "assistant"
+        return Step(body=reply, headers=headers, reason=said)
+
+    return step
+
+
+@pytest.mark.parametrize("status", [200, 400, 401, 500])
+def test_an_echoing_server_learns_nothing_it_can_show(
+    server: Server,
+    make: Callable,
+    caplog: pytest.LogCaptureFixture,
+    status: int,
+    tmp_path: Any,
+) -> None:
+    from offroad.vlm import Cached
+
+    caplog.set_level(logging.DEBUG)
+    server.steps = [echoing(status)] * 3
+    reasoner = make(max_retries=1)
+    answer = Cached(reasoner, tmp_path).choose(make_query())
+    assert server.requests[0]["headers"]["authorization"] == f"Bearer {SECRET}"
+    shown = json.dumps(asdict(answer) | {"mask": None}) + repr(answer)
+    assert "echo Bearer ***" in shown  # the echo came back, scrubbed
+    if status == 200:
+        assert answer.model == "echo Bearer ***" and answer.ids == [2]
+    else:
+        assert answer.failure == f"HTTP {status}: echo Bearer ***"
+    for text in (shown, caplog.text, *(r.getMessage() for r in caplog.records)):
+        assert SECRET not in text
+    for f in tmp_path.iterdir():
+        assert SECRET not in f.read_text()
+
+
+def test_offroad_segment_shows_no_echoed_key(server: Server, tmp_path: Any) -> None:
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from offroad.cli import app
+
+    rng = np.random.default_rng(0)
+    image = np.zeros((120, 160, 3), np.uint8)
+    image[:50] = (140, 180, 235)
+    image[50:] = (150, 120, 90)
+    image = np.clip(image + rng.normal(0, 5, image.shape), 0, 255).astype(np.uint8)
+    photo = Path(str(tmp_path)) / "p.png"
+    cv2.imwrite(str(photo), image[..., ::-1])
+    server.steps = [echoing(200)] * 3
+    out = Path(str(tmp_path)) / "out"
+    result = CliRunner().invoke(
+        app,
+        ["segment", str(photo), "--out", str(out), "--reasoner", f"openai:m@{server.url}"],
+    )
+    assert result.exit_code == 0, result.output
+    assert server.requests and "echo Bearer ***" in result.output
+    assert SECRET not in result.output
+    for f in out.rglob("*"):
+        if f.is_file():
+            assert SECRET.encode() not in f.read_bytes()
 
 
 def test_missing_key(monkeypatch: pytest.MonkeyPatch, server: Server) -> None:
@@ -560,6 +755,9 @@ def test_base_url_env_is_not_followed(monkeypatch: pytest.MonkeyPatch) -> None:
         ({"structured": "yes"}, "structured"),
         ({"image_format": "gif"}, "image_format"),
         ({"sleep": 0.5}, "sleep"),
+        ({"max_reply_bytes": 0}, "max_reply_bytes"),
+        ({"max_reply_bytes": 1.5}, "max_reply_bytes"),
+        ({"max_reply_bytes": True}, "max_reply_bytes"),
     ],
 )
 def test_bad_constructor_input(kwargs: dict[str, Any], arg: str) -> None:

@@ -6,8 +6,8 @@ the reply is constrained by a JSON schema that allows only the drawn ids; an end
 refuses `response_format` is asked again in plain text, and is not offered it again. Retries
 (429, 5xx, timeouts, dropped connections) are done here, with jittered exponential backoff, so
 they can be counted; after the last one the `Answer` names the error: `choose` never raises
-for a bad or missing reply. The API key is read from the environment and never appears in a
-log, an error, an answer or the reasoner's repr.
+for a bad or missing reply, nor reads more of one than `max_reply_bytes`. The API key is read
+from the environment and never appears in a log, an error, an answer or the reasoner's repr.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ JPEG_QUALITY = 95
 BACKOFF_BASE = 0.5  # seconds before the first retry; doubled for each next one
 BACKOFF_MAX = 30.0  # seconds, the longest wait between two tries
 RETRY_AFTER_MAX = 60.0  # seconds: a server's Retry-After is honoured up to this
+MAX_REPLY_BYTES = 4 * 2**20  # the default cap on a reply's body, decoded
 RETRY_STATUS = frozenset({408, 429})  # and every 5xx
 # A refused response_format: the message mentions it (vLLM, llama.cpp, OpenAI and LiteLLM
 # all name the parameter or the feature).
@@ -97,6 +98,156 @@ def _redact_url(url: str) -> str:
     return urlunsplit(parts._replace(netloc=f"***@{host}"))
 
 
+class ReplyTooLarge(Exception):
+    """A reply's body is longer than the reasoner's `max_reply_bytes`."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(f"reply larger than max_reply_bytes={limit} bytes")
+        self.limit = limit
+
+
+# The keys of live reasoners, scrubbed from the records of the loggers that can show what a
+# server sent (the SDK's and httpx's debug logs print response headers).
+_SECRETS: set[str] = set()
+LEAKY_LOGGERS = (
+    "openai",
+    "openai._base_client",
+    "httpx",
+    "httpcore",
+    "httpcore.connection",
+    "httpcore.http11",
+    "httpcore.http2",
+    "httpcore.proxy",
+)
+
+
+def _scrub_secrets(text: str) -> str:
+    for secret in _SECRETS:
+        text = text.replace(secret, "***")
+    return text
+
+
+class _ScrubSecrets(logging.Filter):
+    """Rewrites a record's message (and traceback) without the keys in `_SECRETS`."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if not _SECRETS:
+            return True
+        text = record.getMessage()
+        clean = _scrub_secrets(text)
+        if clean != text:
+            record.msg, record.args = clean, ()
+        if record.exc_info and not record.exc_text:
+            record.exc_text = logging.Formatter().formatException(record.exc_info)
+        if record.exc_text:
+            record.exc_text = _scrub_secrets(record.exc_text)
+        return True
+
+
+_SCRUB_FILTER = _ScrubSecrets()
+
+
+def _guard_logs(secret: str) -> None:
+    _SECRETS.add(secret)
+    for name in LEAKY_LOGGERS:
+        logger = logging.getLogger(name)
+        if _SCRUB_FILTER not in logger.filters:
+            logger.addFilter(_SCRUB_FILTER)
+
+
+def _capped_client(openai: Any, max_bytes: int, secret: str, deadline: float) -> Any:
+    """An httpx client (the SDK's defaults) that reads a body only up to `max_bytes` decoded
+    bytes: a longer one, by its Content-Length or as it arrives, raises `ReplyTooLarge` and the
+    connection is closed without reading the rest. `secret` is scrubbed from what the server
+    sent (the body, the headers, the reason phrase) before the SDK sees any of it.
+
+    A request ends within `deadline` seconds in all (httpx's timeout is per read, so a server
+    sending a byte now and then would hold it for ever): a timer shuts the connection's socket
+    down, and the request raises httpx's ReadTimeout. Each request opens its own connection
+    (no keep-alive) so that the timer knows the socket."""
+    import socket
+    import threading
+
+    import httpx
+
+    raw_secret = secret.encode()
+
+    def scrub(data: bytes) -> bytes:
+        return data.replace(raw_secret, b"***") if raw_secret else data
+
+    class CappedClient(openai.DefaultHttpxClient):
+        def send(self, request: Any, *, stream: bool = False, **kwargs: Any) -> Any:
+            ends = time.monotonic() + deadline
+            sockets: list[Any] = []
+            expired = threading.Event()
+
+            def trace(event: str, info: dict[str, Any]) -> None:
+                if event == "connection.connect_tcp.complete":
+                    sock = info["return_value"].get_extra_info("socket")
+                    if sock is not None:
+                        sockets.append(sock)
+                        if expired.is_set():
+                            cut()
+
+            def cut() -> None:
+                expired.set()
+                for sock in sockets:
+                    try:
+                        sock.shutdown(socket.SHUT_RDWR)
+                    except OSError:
+                        pass  # already closed
+
+            request.extensions = {**request.extensions, "trace": trace}
+            timer = threading.Timer(deadline, cut)
+            timer.daemon = True
+            timer.start()
+            try:
+                return self._send_capped(request, stream, ends, **kwargs)
+            except httpx.TimeoutException:
+                raise
+            except Exception as error:
+                if expired.is_set() or time.monotonic() >= ends:
+                    raise httpx.ReadTimeout(
+                        f"no complete reply within {deadline:g} s", request=request
+                    ) from error
+                raise
+            finally:
+                timer.cancel()
+
+        def _send_capped(self, request: Any, stream: bool, ends: float, **kwargs: Any) -> Any:
+            response = super().send(request, stream=True, **kwargs)
+            if raw_secret:
+                response.headers = httpx.Headers([(k, scrub(v)) for k, v in response.headers.raw])
+                phrase = response.extensions.get("reason_phrase")
+                if isinstance(phrase, bytes):
+                    response.extensions["reason_phrase"] = scrub(phrase)
+            if stream:
+                return response
+            try:
+                length = response.headers.get("content-length", "")
+                encoded = response.headers.get("content-encoding", "identity") != "identity"
+                if length.isdigit() and not encoded and int(length) > max_bytes:
+                    raise ReplyTooLarge(max_bytes)
+                chunks, total = [], 0
+                for chunk in response.iter_bytes():
+                    if time.monotonic() >= ends:
+                        raise httpx.ReadTimeout("past the deadline", request=request)
+                    total += len(chunk)
+                    if total > max_bytes:
+                        raise ReplyTooLarge(max_bytes)
+                    chunks.append(chunk)
+                # What Response.read() stores: the body is then read, as the SDK expects.
+                response._content = scrub(b"".join(chunks))
+            finally:
+                response.close()
+            return response
+
+    return CappedClient(
+        headers={"accept-encoding": "identity"},
+        limits=httpx.Limits(max_connections=100, max_keepalive_connections=0),
+    )
+
+
 def _check_number(name: str, value: object, low: float, high: float, low_open: bool) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise TypeError(f"{name}: expected a number, got {value!r}")
@@ -113,12 +264,14 @@ class OpenAIReasoner:
     variable, so a spec always says where it goes) through the `openai` SDK.
 
     `api_key_env` names the environment variable holding the key (unset: a placeholder, for
-    a local server; an error for OpenAI's own API). `timeout` seconds per try; `max_retries`
+    a local server; an error for OpenAI's own API). `timeout` seconds per try, for all of it
+    (connecting, sending, every read of the reply); `max_retries`
     more tries after a 429, 5xx, timeout or dropped connection, waiting `backoff_base * 2**k`
     seconds (times a seeded jitter in [0.5, 1.5), at most `BACKOFF_MAX`, at least a server's
     Retry-After) through `sleep`. `temperature`, `top_p` and `seed` are sent except to GPT-5
     and o-series models. `structured` asks for JSON that can name only the drawn ids.
-    `image_format` "png" (lossless) or "jpeg".
+    `image_format` "png" (lossless) or "jpeg". A reply's body longer than `max_reply_bytes`
+    (default `MAX_REPLY_BYTES`, 4 MiB) is not read on: the answer's failure names the limit.
     """
 
     def __init__(
@@ -135,6 +288,7 @@ class OpenAIReasoner:
         structured: bool = True,
         image_format: str = "png",
         backoff_base: float = BACKOFF_BASE,
+        max_reply_bytes: int = MAX_REPLY_BYTES,
         sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         if not isinstance(model, str) or not model.strip() or model != model.strip():
@@ -168,6 +322,14 @@ class OpenAIReasoner:
                 f"image_format: expected one of {sorted(IMAGE_FORMATS)}, got {image_format!r}"
             )
         self.backoff_base = _check_number("backoff_base", backoff_base, 0.0, 60.0, low_open=False)
+        if (
+            isinstance(max_reply_bytes, bool)
+            or not isinstance(max_reply_bytes, int)
+            or max_reply_bytes < 1
+        ):
+            raise ValueError(
+                f"max_reply_bytes: expected an integer >= 1 (bytes), got {max_reply_bytes!r}"
+            )
         if not callable(sleep):
             raise TypeError(f"sleep: expected a function of seconds, got {sleep!r}")
 
@@ -190,6 +352,7 @@ class OpenAIReasoner:
         self.base_url = base_url
         self.api_key_env = api_key_env
         self.max_retries = max_retries
+        self.max_reply_bytes = max_reply_bytes
         self.seed = int(seed)
         self.structured = structured
         self.image_format = image_format
@@ -201,11 +364,14 @@ class OpenAIReasoner:
         self._openai = openai
         # Scrubbed from everything given back; a "key" this short is a placeholder ("EMPTY").
         self._secret = key if key != NO_KEY and len(key) >= SCRUB_MIN else ""
+        if self._secret:
+            _guard_logs(self._secret)
         self._client = openai.OpenAI(
             base_url=base_url or OPENAI_BASE_URL,
             api_key=key,
             timeout=self.timeout,
             max_retries=0,
+            http_client=_capped_client(openai, max_reply_bytes, self._secret, self.timeout),
         )
 
     @property
@@ -278,7 +444,10 @@ class OpenAIReasoner:
 
     def _describe(self, error: Exception) -> str:
         openai = self._openai
-        if isinstance(error, openai.APITimeoutError):
+        too_large = _too_large(error)
+        if too_large is not None:
+            text = f"reply too large: more than max_reply_bytes={too_large.limit} bytes"
+        elif isinstance(error, openai.APITimeoutError):
             text = f"timeout after {self.timeout:g} s"
         elif isinstance(error, openai.APIConnectionError):
             cause = error.__cause__
@@ -293,6 +462,8 @@ class OpenAIReasoner:
 
     def _retryable(self, error: Exception) -> bool:
         openai = self._openai
+        if _too_large(error) is not None:  # the same server would send it again
+            return False
         if isinstance(error, openai.APIConnectionError):  # timeouts included
             return True
         if isinstance(error, openai.APIStatusError):
@@ -362,7 +533,7 @@ class OpenAIReasoner:
             )
         served = getattr(response, "model", None)
         if isinstance(served, str) and served:
-            record["model"] = served
+            record["model"] = self._scrub(served)[:500]
         message = getattr(choices[0], "message", None)
         content = getattr(message, "content", None)
         if not isinstance(content, str):
@@ -378,3 +549,13 @@ class OpenAIReasoner:
             failure=parsed.failure,
             **record,
         )
+
+
+def _too_large(error: BaseException) -> ReplyTooLarge | None:
+    """The `ReplyTooLarge` behind `error` (the SDK wraps it in a connection error), if any."""
+    seen: BaseException | None = error
+    for _ in range(4):
+        if isinstance(seen, ReplyTooLarge) or seen is None:
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
