@@ -1,5 +1,5 @@
 """`python -m offroad`: the same command line as `offroad`."""
 
-from offroad.cli import app
+from offroad.cli import main
 
-app(prog_name="offroad")
+main()

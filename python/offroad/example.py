@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from offroad.config import GridConfig
+from offroad.files import check_folder
 from offroad.mapping import inflated
 from offroad.planner import (
     FREE,
@@ -135,7 +136,9 @@ def run_example(out_dir: Path | str = "out/example", seed: int = 0) -> ExampleRe
     """Renders one camera frame at the start pose in the world of `seed`, voxelises it into a
     default 600 x 600 grid, plans a D* Lite path from the vehicle to trail A `GOAL_AHEAD` metres
     north (on the grid with obstacles grown by half the vehicle's width) and a Hybrid A*
-    trajectory along it (40 m window), and writes `grid.png` into `out_dir`."""
+    trajectory along it (40 m window), and writes `grid.png` into `out_dir`. A ValueError
+    names the argument when `out_dir` cannot be a folder or `seed` is negative."""
+    check_folder(Path(out_dir), "out")
     world = make_world(seed)
     pose = start_pose(world)
     points, labels = frame_cloud(render(world, pose, rng=seed))

@@ -5,6 +5,13 @@ This module builds the root `app`; each command group has its own module, over `
 
 from __future__ import annotations
 
+import os
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
 import typer
 
 from offroad.cli import bag, bench, demo, evaluation, label, segment, sim
@@ -20,4 +27,30 @@ app.add_typer(evaluation.app, name="eval")
 app.add_typer(bag.app, name="bag")
 app.add_typer(sim.app, name="sim")
 
-__all__ = ["app"]
+
+
+def main() -> None:
+    """The `offroad` console script: `app`, with an unexpected internal error (a bug: user
+    errors are one line and exit 2 already) printed as one line that says where its full
+    report was written, exit 1. Reports go to $OFFROAD_REPORT_DIR, else the temporary folder."""
+    try:
+        app(prog_name="offroad")
+    except Exception as e:
+        folder = Path(os.environ.get("OFFROAD_REPORT_DIR") or tempfile.gettempdir())
+        report = folder / f"offroad-error-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"
+        text = f"offroad {' '.join(sys.argv[1:])}\n\n{traceback.format_exc()}"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            report.write_text(text)
+            where = f"the full report is in {report}"
+        except OSError as w:
+            where = f"no report could be written to {folder} ({w.strerror or w})"
+        print(
+            f"offroad: internal error: {type(e).__name__}: {e} ({where}; please include it "
+            "in a bug report)",
+            file=sys.stderr,
+        )
+        sys.exit(1)
+
+
+__all__ = ["app", "main"]

@@ -63,7 +63,8 @@ def example(
     path and a Hybrid A* trajectory to the trail ahead, and write them as a PNG."""
     from offroad.example import run_example
 
-    result = run_example(out, seed)
+    with user_errors(ValueError):
+        result = run_example(out, seed)
     console.print(tables.example_voxelize(result))
     say(*tables.example_plans(result))
     console.print(f"grid image: {result.png}")

@@ -113,6 +113,7 @@ def export_sim(
     if frames < 1 or every < 1:
         raise ValueError(f"frames, every: expected whole numbers >= 1, got {frames}, {every}")
     base = Path(out)
+    check_folder(base, "out")
     world, sc = build(scenario, seed)
     written = 0
 
