@@ -1,7 +1,7 @@
 //! Small Python arguments in: cells (ix, iy) and poses (x, y, heading) given as any short
 //! sequence, and borrowing a grid, each error naming the argument.
 
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyOverflowError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyInt, PyString};
 
@@ -70,6 +70,48 @@ pub fn pose(obj: &Bound<'_, PyAny>, arg: &str) -> PyResult<[f64; 3]> {
         *p = item.extract::<f64>().map_err(|_| wrong())?;
     }
     Ok(pose)
+}
+
+/// The integer `obj` as a `T`: ValueError naming `arg` and `expected` for an integer outside
+/// `T`'s range (pyo3's own conversion says OverflowError and names nothing), TypeError for
+/// anything that is not an integer. Python's and numpy's integers are accepted, as is anything
+/// with `__index__`.
+pub fn int<T>(obj: &Bound<'_, PyAny>, arg: &str, expected: &str) -> PyResult<T>
+where
+    T: TryFrom<i64> + TryFrom<u64>,
+{
+    let out_of_range =
+        || PyValueError::new_err(format!("{arg}: expected {expected}, got {}", repr(obj)));
+    match obj.extract::<i64>() {
+        Ok(v) => T::try_from(v).map_err(|_| out_of_range()),
+        Err(signed) => match obj.extract::<u64>() {
+            Ok(v) => T::try_from(v).map_err(|_| out_of_range()),
+            Err(_) if signed.is_instance_of::<PyOverflowError>(obj.py()) => Err(out_of_range()),
+            Err(_) => Err(PyTypeError::new_err(format!(
+                "{arg}: expected {expected}, got {}",
+                repr(obj)
+            ))),
+        },
+    }
+}
+
+/// Defines `fn $name(obj) -> PyResult<$t>` reading the integer argument `$arg` with [`int`], for
+/// `#[pyo3(from_py_with = $name)]`; with `Option<$t>`, Python's None is None.
+#[macro_export]
+macro_rules! int_arg {
+    ($name:ident: Option<$t:ty>, $arg:literal, $expected:expr) => {
+        fn $name(obj: &Bound<'_, PyAny>) -> PyResult<Option<$t>> {
+            if obj.is_none() {
+                return Ok(None);
+            }
+            $crate::args::int(obj, $arg, $expected).map(Some)
+        }
+    };
+    ($name:ident: $t:ty, $arg:literal, $expected:expr) => {
+        fn $name(obj: &Bound<'_, PyAny>) -> PyResult<$t> {
+            $crate::args::int(obj, $arg, $expected)
+        }
+    };
 }
 
 /// The grid behind `grid`, or a ValueError when another call holds it.

@@ -9,6 +9,16 @@ use pyo3::prelude::*;
 use crate::arrays::{self, Floats2, Labels};
 use crate::each_label;
 use crate::errors::{run_detached, to_pyerr};
+use crate::{args, int_arg};
+
+const SIDE: &str = "a number of cells from 1 to 65536";
+int_arg!(width_arg: i64, "width", SIDE);
+int_arg!(height_arg: i64, "height", SIDE);
+int_arg!(
+    value_arg: u8,
+    "value",
+    "0 (free), 1 (occupied) or 255 (unknown)"
+);
 
 fn rule_from(update: &str, p_hit: f64, p_miss: f64) -> PyResult<UpdateRule> {
     match update {
@@ -62,8 +72,8 @@ impl PyOccupancyGrid {
     #[new]
     #[pyo3(signature = (width=600, height=600, cell_size=0.2, origin=None, *, update="latest", p_hit=0.7, p_miss=0.4))]
     fn new(
-        width: i64,
-        height: i64,
+        #[pyo3(from_py_with = width_arg)] width: i64,
+        #[pyo3(from_py_with = height_arg)] height: i64,
         cell_size: f64,
         origin: Option<&Bound<'_, PyAny>>,
         update: &str,
@@ -142,12 +152,11 @@ impl PyOccupancyGrid {
     }
 
     /// The value of cell (ix, iy); IndexError outside the grid.
-    fn __getitem__(&self, cell: (i64, i64)) -> PyResult<u8> {
-        self.inner.get(cell.0, cell.1).ok_or_else(|| {
+    fn __getitem__(&self, cell: &Bound<'_, PyAny>) -> PyResult<u8> {
+        let [ix, iy] = args::cell(cell, "cell")?;
+        self.inner.get(ix, iy).ok_or_else(|| {
             pyo3::exceptions::PyIndexError::new_err(format!(
-                "cell: ({}, {}) is outside the {} x {} grid",
-                cell.0,
-                cell.1,
+                "cell: ({ix}, {iy}) is outside the {} x {} grid",
                 self.inner.width(),
                 self.inner.height()
             ))
@@ -160,14 +169,9 @@ impl PyOccupancyGrid {
         &mut self,
         py: Python<'py>,
         cells: &Bound<'py, PyAny>,
-        value: i64,
+        #[pyo3(from_py_with = value_arg)] value: u8,
     ) -> PyResult<Bound<'py, PyArray2<i64>>> {
         let cells = arrays::cells(cells, "cells")?;
-        let value = u8::try_from(value).map_err(|_| {
-            PyValueError::new_err(format!(
-                "value: expected 0 (free), 1 (occupied) or 255 (unknown), got {value}"
-            ))
-        })?;
         let changed = self.inner.set_cells(&cells, value).map_err(to_pyerr)?;
         Ok(pairs_to_array(changed).into_pyarray(py))
     }

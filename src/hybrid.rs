@@ -12,7 +12,14 @@ use pyo3::types::PyDict;
 
 use crate::errors::{run_detached, to_pyerr};
 use crate::grid::PyOccupancyGrid;
-use crate::{args, arrays};
+use crate::{args, arrays, int_arg};
+
+const COUNT: &str = "a non-negative integer below 2**64";
+int_arg!(heading_bins_arg: Option<usize>, "heading_bins", COUNT);
+int_arg!(steering_samples_arg: Option<usize>, "steering_samples", COUNT);
+int_arg!(analytic_interval_arg: Option<usize>, "analytic_interval", COUNT);
+int_arg!(max_expansions_arg: Option<usize>, "max_expansions", COUNT);
+int_arg!(seed_arg: u64, "seed", "an integer from 0 to 2**64 - 1");
 
 /// A pose (x, y, heading) as Python sees it.
 type PoseTuple = (f64, f64, f64);
@@ -222,8 +229,8 @@ impl PyHybridAStar {
     #[allow(clippy::too_many_arguments)]
     fn new(
         vehicle: Option<PyRef<'_, PyVehicleParams>>,
-        heading_bins: Option<usize>,
-        steering_samples: Option<usize>,
+        #[pyo3(from_py_with = heading_bins_arg)] heading_bins: Option<usize>,
+        #[pyo3(from_py_with = steering_samples_arg)] steering_samples: Option<usize>,
         primitive_length: Option<f64>,
         allow_reverse: Option<bool>,
         reverse_penalty: Option<f64>,
@@ -236,10 +243,10 @@ impl PyHybridAStar {
         collision_step: Option<f64>,
         goal_tolerance: Option<f64>,
         heading_tolerance: Option<f64>,
-        analytic_interval: Option<usize>,
+        #[pyo3(from_py_with = analytic_interval_arg)] analytic_interval: Option<usize>,
         curve_heuristic_radius: Option<f64>,
         heuristic_weight: Option<f64>,
-        max_expansions: Option<usize>,
+        #[pyo3(from_py_with = max_expansions_arg)] max_expansions: Option<usize>,
         time_limit: Option<f64>,
         sample_spacing: Option<f64>,
         window_margin: Option<f64>,
@@ -396,7 +403,7 @@ fn options_dict<'py>(py: Python<'py>, o: &HybridOptions) -> PyResult<Bound<'py, 
 #[pyo3(signature = (seed, vehicle=None))]
 pub fn cluttered_window(
     py: Python<'_>,
-    seed: u64,
+    #[pyo3(from_py_with = seed_arg)] seed: u64,
     vehicle: Option<PyRef<'_, PyVehicleParams>>,
 ) -> PyResult<(Py<PyOccupancyGrid>, PoseTuple, PoseTuple)> {
     let vehicle = vehicle.map_or_else(VehicleParams::default, |v| v.inner);

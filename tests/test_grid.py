@@ -52,7 +52,7 @@ def test_geometry_is_kept() -> None:
         ({"width": 65536, "height": 1025}, ValueError, "width"),  # > MAX_CELLS
         ({"width": 65536, "height": 65536}, ValueError, "width"),
         ({"width": 1.5}, TypeError, "width"),
-        ({"width": 2**64}, OverflowError, "width"),
+        ({"width": 2**64}, ValueError, "width"),
         ({"cell_size": 0.0}, ValueError, "cell_size"),
         ({"cell_size": -0.2}, ValueError, "cell_size"),
         ({"cell_size": math.nan}, ValueError, "cell_size"),

@@ -340,7 +340,7 @@ def test_bad_vehicle(kwargs, exc, arg) -> None:
         ({"time_limit": math.inf}, ValueError, "time_limit"),
         ({"sample_spacing": math.nan}, ValueError, "sample_spacing"),
         ({"vehicle": "rzr"}, TypeError, "vehicle"),
-        ({"max_expansions": -1}, OverflowError, "max_expansions"),
+        ({"max_expansions": -1}, ValueError, "max_expansions"),
     ],
 )
 def test_bad_options(kwargs, exc, arg) -> None:
