@@ -95,7 +95,7 @@ where
     }
 }
 
-/// Defines `fn $name(obj) -> PyResult<$t>` reading the integer argument `$arg` with [`int`], for
+/// Defines `fn $name(obj) -> PyResult<$t>` reading the integer argument `$arg` with `args::int`, for
 /// `#[pyo3(from_py_with = $name)]`; with `Option<$t>`, Python's None is None.
 #[macro_export]
 macro_rules! int_arg {
