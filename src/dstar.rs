@@ -92,8 +92,9 @@ impl PyPlan {
 /// cells from the same grid (e.g. a `voxelize` report's `changed_cells`), `move_start(cell)`
 /// moves the robot, and the next `plan()` repairs the previous search. `set_goal(cell)` starts a
 /// new search. 8-connected moves cost `cell_size` straight and `sqrt(2) * cell_size`
-/// diagonally, times `unknown_cost` (>= 1) when entering an UNKNOWN cell; OCCUPIED cells cannot
-/// be entered; a diagonal move may not pass an OCCUPIED side cell unless
+/// diagonally, times `unknown_cost` when entering an UNKNOWN cell (from 1 to
+/// `2**40 / (sqrt(2) * width * height)`, so that path costs neither overflow nor lose free
+/// moves to rounding; ValueError otherwise); OCCUPIED cells cannot be entered; a diagonal move may not pass an OCCUPIED side cell unless
 /// `allow_corner_cutting`. The heuristic is the Euclidean distance.
 #[pyclass(name = "DStarLite", module = "offroad._planner")]
 pub struct PyDStarLite {

@@ -307,6 +307,39 @@ def test_bad_construction_names_the_argument(kwargs: dict, exc: type, arg: str) 
     assert names(info.value, arg), info.value
 
 
+@pytest.mark.parametrize("unknown_cost", [1e307, 1.7e308, 1e20, 1e12])
+def test_unknown_cost_whose_path_costs_overflow_is_rejected(unknown_cost: float) -> None:
+    # all unknown: the path exists, but at 1e307 its cost overflowed and plan() said unreachable
+    with pytest.raises(ValueError) as info:
+        DStarLite(OccupancyGrid(), (0, 0), (599, 599), unknown_cost=unknown_cost).plan()
+    assert names(info.value, "unknown_cost"), info.value
+    assert "600 x 600" in str(info.value)
+
+
+def test_largest_unknown_cost_still_plans_optimally() -> None:
+    n = 30
+    most = 2**40 / (math.sqrt(2) * n * n)
+    unknown = OccupancyGrid(n, n, cell_size=0.2)
+    plan = DStarLite(unknown, (0, 0), (n - 1, n - 1), unknown_cost=most).plan()
+    want = (n - 1) * math.sqrt(2) * 0.2 * most
+    assert plan.cost == pytest.approx(want, rel=1e-9)
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        values = rng.choice([FREE, UNKNOWN, OCCUPIED], size=(n, n), p=[0.5, 0.35, 0.15])
+        values = values.astype(np.uint8)
+        values[0, 0] = values[n - 1, n - 1] = FREE
+        grid = OccupancyGrid.from_array(values, cell_size=0.2)
+        want = shortest_cost(values, (0, 0), (n - 1, n - 1), 0.2, most, False)
+        planner = DStarLite(grid, (0, 0), (n - 1, n - 1), unknown_cost=most)
+        if want is None:
+            with pytest.raises(NoPathError):
+                planner.plan()
+        else:
+            assert planner.plan().cost == pytest.approx(want, rel=1e-9)
+    with pytest.raises(ValueError, match="unknown_cost"):
+        DStarLite(unknown, (0, 0), (1, 1), unknown_cost=most * 1.000001)
+
+
 def test_cells_may_be_any_integer_pair() -> None:
     g = grid_of(["...", "...", "..."])
     for cell in [(1, 2), [1, 2], np.array([1, 2]), np.array([1, 2], np.uint8), (np.int32(1), 2)]:

@@ -42,11 +42,26 @@ use crate::error::{Error, NoPathReason, Result};
 use crate::grid::{cell_index, OccupancyGrid, OCCUPIED, UNKNOWN};
 use queue::{less, Key, Queue};
 
+/// The largest ratio of a path's cost to one free straight move's: `2^40`. Below it every move
+/// still changes a sum of costs by far more than the rounding of f64 (2^-52 relative), so `g`
+/// stays strictly smaller toward the goal, the path extraction cannot loop between equal values
+/// and sums cannot overflow (cell sizes are at most 1e9 metres).
+const MAX_COST_RATIO: f64 = (1u64 << 40) as f64;
+
+/// The largest `unknown_cost` on a grid of `cells` cells: a path visits each cell at most once
+/// and a move costs at most `sqrt(2) * unknown_cost` free straight moves, so
+/// `cells * sqrt(2) * unknown_cost` may not pass 2^40.
+pub fn max_unknown_cost(cells: usize) -> f64 {
+    MAX_COST_RATIO / (std::f64::consts::SQRT_2 * cells as f64)
+}
+
 /// Options of [`DStarLite`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DStarOptions {
-    /// Multiplier of the cost of entering an [`UNKNOWN`] cell: finite and >= 1 (below 1 the
-    /// Euclidean heuristic would overestimate and the plan could be suboptimal). Default 1.
+    /// Multiplier of the cost of entering an [`UNKNOWN`] cell: >= 1 (below 1 the Euclidean
+    /// heuristic would overestimate and the plan could be suboptimal) and at most
+    /// [`max_unknown_cost`] of the grid's cell count (above it path costs lose free moves to
+    /// rounding, or overflow). Default 1.
     pub unknown_cost: f64,
     /// Whether a diagonal move may pass an occupied cell beside it. Default false.
     pub allow_corner_cutting: bool,
@@ -192,14 +207,19 @@ impl DStarLite {
         goal: [i64; 2],
         options: DStarOptions,
     ) -> Result<Self> {
-        if !(options.unknown_cost.is_finite() && options.unknown_cost >= 1.0) {
+        let (width, height) = (grid.width(), grid.height());
+        let most = max_unknown_cost(width * height);
+        if !(options.unknown_cost >= 1.0 && options.unknown_cost <= most) {
             return Err(Error::invalid(
                 "unknown_cost",
-                "a finite multiplier >= 1 (below 1 the Euclidean heuristic is not admissible)",
+                format!(
+                    "a multiplier from 1 to {most:.6e} for this {width} x {height} grid (below 1 \
+                     the Euclidean heuristic is not admissible; above the bound the cost of a \
+                     free move would be lost in the rounding of long paths' costs)"
+                ),
                 options.unknown_cost,
             ));
         }
-        let (width, height) = (grid.width(), grid.height());
         let (pw, ph) = (width + 2, height + 2);
         let n = pw * ph;
         let mut class = vec![CLASS_BLOCKED; n];
@@ -927,6 +947,84 @@ mod tests {
         let want = dijkstra(&g, [1, 2], [4, 2], slow).unwrap();
         assert!((plan.cost - want).abs() < 1e-12, "{} vs {want}", plan.cost);
         check_path(&g, &plan, [1, 2], [4, 2], slow).unwrap();
+    }
+
+    #[test]
+    fn unknown_cost_whose_path_costs_overflow_is_rejected() {
+        // all unknown, 600 x 600 of 0.2 m: the straight path costs 1e307 * 0.2 * 599 = inf
+        let g = OccupancyGrid::new(600, 600, 0.2, [0.0, 0.0], UpdateRule::Latest).unwrap();
+        for u in [
+            1e307,
+            f64::MAX,
+            1e20,
+            max_unknown_cost(600 * 600) * 1.000001,
+        ] {
+            let opt = DStarOptions {
+                unknown_cost: u,
+                ..Default::default()
+            };
+            let e = DStarLite::new(&g, [0, 0], [599, 599], opt).unwrap_err();
+            assert!(e.to_string().starts_with("unknown_cost"), "{e}");
+        }
+    }
+
+    #[test]
+    fn largest_unknown_cost_plans_optimally() {
+        // mixed free, unknown and occupied cells at the bound: the path is still found, legal
+        // and optimal (rounding lost free moves' costs, and looped, far above it)
+        let (w, h) = (20usize, 20usize);
+        let u = max_unknown_cost(w * h);
+        let opt = DStarOptions {
+            unknown_cost: u,
+            ..Default::default()
+        };
+        let mut state = 12345u64;
+        for _ in 0..40 {
+            let values: Vec<u8> = (0..w * h)
+                .map(|i| {
+                    state = state
+                        .wrapping_mul(6364136223846793005)
+                        .wrapping_add(1442695040888963407);
+                    match (i, state >> 60) {
+                        (0, _) => FREE,
+                        (_, 0..=1) => OCCUPIED,
+                        (_, 2..=8) => UNKNOWN,
+                        _ => FREE,
+                    }
+                })
+                .collect();
+            let g = OccupancyGrid::from_values(&values, w, h, 1.0, [0.0, 0.0], UpdateRule::Latest)
+                .unwrap();
+            let goal = [w as i64 - 1, h as i64 - 1];
+            if g.get(goal[0], goal[1]) == Some(OCCUPIED) {
+                continue;
+            }
+            let mut p = DStarLite::new(&g, [0, 0], goal, opt).unwrap();
+            match (p.plan(), dijkstra(&g, [0, 0], goal, opt)) {
+                (Ok(plan), Some(cost)) => {
+                    assert!(
+                        (plan.cost - cost).abs() <= 1e-9 * cost,
+                        "{} vs {cost}",
+                        plan.cost
+                    );
+                    check_path(&g, &plan, [0, 0], goal, opt).unwrap();
+                }
+                (Err(Error::NoPath { .. }), None) => {}
+                (got, want) => panic!("D* Lite {got:?}, Dijkstra {want:?}"),
+            }
+        }
+        // all unknown: the diagonal, each move costing sqrt(2) * u
+        let g = OccupancyGrid::new(w, h, 1.0, [0.0, 0.0], UpdateRule::Latest).unwrap();
+        let plan = DStarLite::new(&g, [0, 0], [19, 19], opt)
+            .unwrap()
+            .plan()
+            .unwrap();
+        let want = 19.0 * std::f64::consts::SQRT_2 * u;
+        assert!(
+            (plan.cost - want).abs() <= 1e-9 * want,
+            "{} vs {want}",
+            plan.cost
+        );
     }
 
     #[test]
