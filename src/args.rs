@@ -5,6 +5,10 @@ use pyo3::exceptions::{PyOverflowError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyInt, PyString};
 
+use std::sync::MutexGuard;
+
+use planner_core::OccupancyGrid;
+
 use crate::grid::PyOccupancyGrid;
 
 /// `repr(obj)`, or "?" when it fails.
@@ -114,9 +118,10 @@ macro_rules! int_arg {
     };
 }
 
-/// The grid behind `grid`, or a ValueError when another call holds it.
-pub fn grid<'py>(grid: &Bound<'py, PyOccupancyGrid>) -> PyResult<PyRef<'py, PyOccupancyGrid>> {
-    grid.try_borrow().map_err(|_| {
-        PyValueError::new_err("grid: is in use by another call (e.g. from another thread)")
-    })
+/// The grid behind `grid`, once no other call holds it (waiting with the GIL released).
+pub fn grid<'a>(
+    py: Python<'_>,
+    grid: &'a Bound<'_, PyOccupancyGrid>,
+) -> MutexGuard<'a, OccupancyGrid> {
+    grid.get().lock(py)
 }

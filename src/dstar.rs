@@ -5,9 +5,11 @@ use planner_core::{DStarLite, DStarOptions, OccupancyGrid};
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
+use std::sync::{Mutex, MutexGuard};
+
 use crate::errors::{run_detached, to_pyerr};
 use crate::grid::{pairs_to_array, PyOccupancyGrid};
-use crate::{args, arrays};
+use crate::{args, arrays, lock};
 
 /// Work done by D* Lite searches: vertices expanded and queue operations (insertions, removals
 /// of the top or of another entry, keys changed in place).
@@ -96,10 +98,19 @@ impl PyPlan {
 /// `2**40 / (sqrt(2) * width * height)`, so that path costs neither overflow nor lose free
 /// moves to rounding; ValueError otherwise); OCCUPIED cells cannot be entered; a diagonal move may not pass an OCCUPIED side cell unless
 /// `allow_corner_cutting`. The heuristic is the Euclidean distance.
-#[pyclass(name = "DStarLite", module = "offroad._planner")]
+///
+/// One planner may be shared between threads: its calls run one at a time, a call waiting,
+/// with the GIL released, for the one before it to end.
+#[pyclass(name = "DStarLite", module = "offroad._planner", frozen)]
 pub struct PyDStarLite {
     grid: Py<PyOccupancyGrid>,
-    inner: DStarLite,
+    inner: Mutex<DStarLite>,
+}
+
+impl PyDStarLite {
+    fn lock(&self, py: Python<'_>) -> MutexGuard<'_, DStarLite> {
+        lock::lock(py, &self.inner)
+    }
 }
 
 #[pymethods]
@@ -119,19 +130,20 @@ impl PyDStarLite {
             unknown_cost,
             allow_corner_cutting,
         };
-        let g = args::grid(grid)?;
-        let g: &OccupancyGrid = &g.inner;
+        let g = args::grid(py, grid);
+        let g: &OccupancyGrid = &g;
         let inner = run_detached(py, || DStarLite::new(g, start, goal, options))?;
         Ok(PyDStarLite {
             grid: grid.clone().unbind(),
-            inner,
+            inner: Mutex::new(inner),
         })
     }
 
     /// Repairs (the first time: computes) the search and returns the `Plan` from the start to
     /// the goal, with the GIL released. NoPathError (with a `reason`) when there is none.
-    fn plan(&mut self, py: Python<'_>) -> PyResult<PyPlan> {
-        let inner = &mut self.inner;
+    fn plan(&self, py: Python<'_>) -> PyResult<PyPlan> {
+        let mut inner = self.lock(py);
+        let inner = &mut *inner;
         let plan = run_detached(py, || inner.plan())?;
         Ok(PyPlan {
             cells: pairs_to_array(plan.cells).into_pyarray(py).unbind(),
@@ -143,36 +155,37 @@ impl PyDStarLite {
     /// Re-reads `cells` ((M, 2) integer (ix, iy), e.g. `voxelize(...).changed_cells`) from the
     /// grid and updates the search. Every cell is checked first: on error nothing changes.
     /// Returns how many of them changed class (free, unknown or occupied) for the planner.
-    fn update(&mut self, py: Python<'_>, cells: &Bound<'_, PyAny>) -> PyResult<usize> {
+    fn update(&self, py: Python<'_>, cells: &Bound<'_, PyAny>) -> PyResult<usize> {
         let cells = arrays::cells(cells, "cells")?;
+        let mut inner = self.lock(py);
+        let inner = &mut *inner;
         let grid = self.grid.bind(py);
-        let g = args::grid(grid)?;
-        let g: &OccupancyGrid = &g.inner;
-        let inner = &mut self.inner;
+        let g = args::grid(py, grid);
+        let g: &OccupancyGrid = &g;
         run_detached(py, || inner.update(g, &cells))
     }
 
     /// Moves the robot to `cell` (ix, iy), inside the grid and not occupied for the planner.
-    fn move_start(&mut self, cell: &Bound<'_, PyAny>) -> PyResult<()> {
+    fn move_start(&self, py: Python<'_>, cell: &Bound<'_, PyAny>) -> PyResult<()> {
         let cell = args::cell(cell, "cell")?;
-        self.inner.move_start(cell).map_err(to_pyerr)
+        self.lock(py).move_start(cell).map_err(to_pyerr)
     }
 
     /// Sets a new goal `cell` (ix, iy), inside the grid and not occupied for the planner, and
     /// starts a new search.
-    fn set_goal(&mut self, cell: &Bound<'_, PyAny>) -> PyResult<()> {
+    fn set_goal(&self, py: Python<'_>, cell: &Bound<'_, PyAny>) -> PyResult<()> {
         let cell = args::cell(cell, "cell")?;
-        self.inner.set_goal(cell).map_err(to_pyerr)
+        self.lock(py).set_goal(cell).map_err(to_pyerr)
     }
 
     #[getter]
-    fn start(&self) -> (i64, i64) {
-        let [x, y] = self.inner.start();
+    fn start(&self, py: Python<'_>) -> (i64, i64) {
+        let [x, y] = self.lock(py).start();
         (x, y)
     }
     #[getter]
-    fn goal(&self) -> (i64, i64) {
-        let [x, y] = self.inner.goal();
+    fn goal(&self, py: Python<'_>) -> (i64, i64) {
+        let [x, y] = self.lock(py).goal();
         (x, y)
     }
     /// The grid that `update` reads.
@@ -181,32 +194,33 @@ impl PyDStarLite {
         self.grid.clone_ref(py)
     }
     #[getter]
-    fn unknown_cost(&self) -> f64 {
-        self.inner.options().unknown_cost
+    fn unknown_cost(&self, py: Python<'_>) -> f64 {
+        self.lock(py).options().unknown_cost
     }
     #[getter]
-    fn allow_corner_cutting(&self) -> bool {
-        self.inner.options().allow_corner_cutting
+    fn allow_corner_cutting(&self, py: Python<'_>) -> bool {
+        self.lock(py).options().allow_corner_cutting
     }
     /// The work of the last `plan()`, counted from the end of the one before it (so the queue
     /// operations of `update` and of the start's moves count toward the repair they prepare).
     #[getter]
-    fn stats(&self) -> PySearchStats {
-        self.inner.stats().into()
+    fn stats(&self, py: Python<'_>) -> PySearchStats {
+        self.lock(py).stats().into()
     }
     /// All the work since the planner was made.
     #[getter]
-    fn total_stats(&self) -> PySearchStats {
-        self.inner.total_stats().into()
+    fn total_stats(&self, py: Python<'_>) -> PySearchStats {
+        self.lock(py).total_stats().into()
     }
 
-    fn __repr__(&self) -> String {
-        let ([sx, sy], [gx, gy]) = (self.inner.start(), self.inner.goal());
-        let o = self.inner.options();
+    fn __repr__(&self, py: Python<'_>) -> String {
+        let inner = self.lock(py);
+        let ([sx, sy], [gx, gy]) = (inner.start(), inner.goal());
+        let o = inner.options();
         format!(
             "DStarLite(<{} x {} grid>, start=({sx}, {sy}), goal=({gx}, {gy}), unknown_cost={}, allow_corner_cutting={})",
-            self.inner.width(),
-            self.inner.height(),
+            inner.width(),
+            inner.height(),
             o.unknown_cost,
             if o.allow_corner_cutting { "True" } else { "False" }
         )

@@ -6,10 +6,12 @@ use planner_core::{Coord, Label, OccupancyGrid, UpdateRule, VoxelizeReport};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
+use std::sync::{Mutex, MutexGuard};
+
 use crate::arrays::{self, Floats2, Labels};
 use crate::each_label;
 use crate::errors::{run_detached, to_pyerr};
-use crate::{args, int_arg};
+use crate::{args, int_arg, lock};
 
 const SIDE: &str = "a number of cells from 1 to 65536";
 int_arg!(width_arg: i64, "width", SIDE);
@@ -62,9 +64,38 @@ pub(crate) fn pairs_to_array(pairs: Vec<[i64; 2]>) -> Array2<i64> {
 
 /// A 2-D occupancy grid over the map: cell values, per-cell height evidence, the rule that fuses
 /// new observations, and conversions between metres and cells.
-#[pyclass(name = "OccupancyGrid", module = "offroad._planner")]
+///
+/// One grid may be shared between threads: its calls (and the planners' and `voxelize`'s reads
+/// and writes of it) run one at a time, a call waiting, with the GIL released, for the one
+/// before it to end.
+#[pyclass(name = "OccupancyGrid", module = "offroad._planner", frozen)]
 pub struct PyOccupancyGrid {
-    pub inner: OccupancyGrid,
+    inner: Mutex<OccupancyGrid>,
+    // the geometry and rule, fixed at construction, readable without the lock
+    width: usize,
+    height: usize,
+    cell_size: f64,
+    origin: (f64, f64),
+    rule: UpdateRule,
+}
+
+impl PyOccupancyGrid {
+    /// The Python grid holding `inner`.
+    pub fn new_from(inner: OccupancyGrid) -> Self {
+        PyOccupancyGrid {
+            width: inner.width(),
+            height: inner.height(),
+            cell_size: inner.cell_size(),
+            origin: (inner.origin().x, inner.origin().y),
+            rule: inner.rule(),
+            inner: Mutex::new(inner),
+        }
+    }
+
+    /// The grid, once no other call holds it (waiting with the GIL released).
+    pub fn lock(&self, py: Python<'_>) -> MutexGuard<'_, OccupancyGrid> {
+        lock::lock(py, &self.inner)
+    }
 }
 
 #[pymethods]
@@ -84,7 +115,7 @@ impl PyOccupancyGrid {
         let origin = origin.map(origin_from).transpose()?.unwrap_or([0.0, 0.0]);
         let rule = rule_from(update, p_hit, p_miss)?;
         let inner = OccupancyGrid::new(w, h, cell_size, origin, rule).map_err(to_pyerr)?;
-        Ok(PyOccupancyGrid { inner })
+        Ok(PyOccupancyGrid::new_from(inner))
     }
 
     /// A grid holding `cells` ((height, width) uint8 of FREE, OCCUPIED, UNKNOWN), copied.
@@ -110,34 +141,34 @@ impl PyOccupancyGrid {
         let values: Vec<u8> = view.iter().copied().collect();
         let inner =
             OccupancyGrid::from_values(&values, w, h, cell_size, origin, rule).map_err(to_pyerr)?;
-        Ok(PyOccupancyGrid { inner })
+        Ok(PyOccupancyGrid::new_from(inner))
     }
 
     #[getter]
     fn width(&self) -> usize {
-        self.inner.width()
+        self.width
     }
     #[getter]
     fn height(&self) -> usize {
-        self.inner.height()
+        self.height
     }
     /// (height, width), the shape of `to_array()`.
     #[getter]
     fn shape(&self) -> (usize, usize) {
-        (self.inner.height(), self.inner.width())
+        (self.height, self.width)
     }
     #[getter]
     fn cell_size(&self) -> f64 {
-        self.inner.cell_size()
+        self.cell_size
     }
     #[getter]
     fn origin(&self) -> (f64, f64) {
-        (self.inner.origin().x, self.inner.origin().y)
+        self.origin
     }
     /// The fusion rule: 'latest' or 'log_odds'.
     #[getter]
     fn update(&self) -> &'static str {
-        match self.inner.rule() {
+        match self.rule {
             UpdateRule::Latest => "latest",
             UpdateRule::LogOdds { .. } => "log_odds",
         }
@@ -145,20 +176,21 @@ impl PyOccupancyGrid {
 
     /// A copy of the cell values, shape (height, width), indexed [iy, ix].
     fn to_array<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<u8>> {
-        let (w, h) = (self.inner.width(), self.inner.height());
-        Array2::from_shape_vec((h, w), self.inner.values().to_vec())
+        let (w, h) = (self.width, self.height);
+        let values = self.lock(py).values().to_vec();
+        Array2::from_shape_vec((h, w), values)
             .expect("h x w values")
             .into_pyarray(py)
     }
 
     /// The value of cell (ix, iy); IndexError outside the grid.
-    fn __getitem__(&self, cell: &Bound<'_, PyAny>) -> PyResult<u8> {
+    fn __getitem__(&self, py: Python<'_>, cell: &Bound<'_, PyAny>) -> PyResult<u8> {
         let [ix, iy] = args::cell(cell, "cell")?;
-        self.inner.get(ix, iy).ok_or_else(|| {
+        let value = self.lock(py).get(ix, iy);
+        value.ok_or_else(|| {
             pyo3::exceptions::PyIndexError::new_err(format!(
                 "cell: ({ix}, {iy}) is outside the {} x {} grid",
-                self.inner.width(),
-                self.inner.height()
+                self.width, self.height
             ))
         })
     }
@@ -166,13 +198,13 @@ impl PyOccupancyGrid {
     /// Sets each (ix, iy) row of `cells` to `value`; returns the cells that changed, (M, 2)
     /// int64. Every cell is checked first: on error nothing is written.
     fn set_cells<'py>(
-        &mut self,
+        &self,
         py: Python<'py>,
         cells: &Bound<'py, PyAny>,
         #[pyo3(from_py_with = value_arg)] value: u8,
     ) -> PyResult<Bound<'py, PyArray2<i64>>> {
         let cells = arrays::cells(cells, "cells")?;
-        let changed = self.inner.set_cells(&cells, value).map_err(to_pyerr)?;
+        let changed = self.lock(py).set_cells(&cells, value).map_err(to_pyerr)?;
         Ok(pairs_to_array(changed).into_pyarray(py))
     }
 
@@ -184,6 +216,7 @@ impl PyOccupancyGrid {
         points: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<i64>>> {
         let pts = Floats2::extract(points, "points", &[2, 3])?;
+        let grid = self.lock(py);
         let mut out = Vec::new();
         macro_rules! go {
             ($a:expr) => {{
@@ -191,7 +224,7 @@ impl PyOccupancyGrid {
                 out.reserve(view.nrows());
                 for (k, row) in view.rows().into_iter().enumerate() {
                     let (x, y) = (row[0] as f64, row[1] as f64);
-                    out.push(self.inner.world_to_cell(x, y).ok_or_else(|| {
+                    out.push(grid.world_to_cell(x, y).ok_or_else(|| {
                         PyValueError::new_err(format!(
                             "points: row {k} ({x:e}, {y:e}) has no cell (not finite, or too far out)"
                         ))
@@ -213,10 +246,11 @@ impl PyOccupancyGrid {
         cells: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let cells = arrays::cells(cells, "cells")?;
+        let grid = self.lock(py);
         let flat: Vec<f64> = cells
             .iter()
             .flat_map(|&[ix, iy]| {
-                let p = self.inner.cell_to_world(ix, iy);
+                let p = grid.cell_to_world(ix, iy);
                 [p.x, p.y]
             })
             .collect();
@@ -232,9 +266,10 @@ impl PyOccupancyGrid {
         cells: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<bool>>> {
         let cells = arrays::cells(cells, "cells")?;
+        let grid = self.lock(py);
         let inside: Array1<bool> = cells
             .iter()
-            .map(|&[ix, iy]| self.inner.index(ix, iy).is_some())
+            .map(|&[ix, iy]| grid.index(ix, iy).is_some())
             .collect();
         Ok(inside.into_pyarray(py))
     }
@@ -250,11 +285,12 @@ impl PyOccupancyGrid {
         Bound<'py, PyArray2<f32>>,
         Bound<'py, PyArray2<u32>>,
     ) {
-        let (w, h) = (self.inner.width(), self.inner.height());
+        let (w, h) = (self.width, self.height);
         let n = w * h;
+        let grid = self.lock(py);
         let (mut lo, mut hi, mut count) = (vec![f32::NAN; n], vec![f32::NAN; n], vec![0u32; n]);
         for i in 0..n {
-            if let Some((a, b, c)) = self.inner.height_evidence(i) {
+            if let Some((a, b, c)) = grid.height_evidence(i) {
                 (lo[i], hi[i], count[i]) = (a, b, c);
             }
         }
@@ -269,19 +305,19 @@ impl PyOccupancyGrid {
     }
 
     /// Forgets all height evidence; cell values stay.
-    fn clear_height_stats(&mut self) {
-        self.inner.clear_height_evidence();
+    fn clear_height_stats(&self, py: Python<'_>) {
+        self.lock(py).clear_height_evidence();
     }
 
     fn __repr__(&self) -> String {
-        let o = self.inner.origin();
+        let o = self.origin;
         format!(
             "OccupancyGrid(width={}, height={}, cell_size={}, origin=({}, {}), update='{}')",
-            self.inner.width(),
-            self.inner.height(),
-            self.inner.cell_size(),
-            o.x,
-            o.y,
+            self.width,
+            self.height,
+            self.cell_size,
+            o.0,
+            o.1,
             self.update()
         )
     }
@@ -342,10 +378,8 @@ pub fn voxelize(
 ) -> PyResult<PyVoxelizeReport> {
     let pts = Floats2::extract(points, "points", &[3])?;
     let labels = Labels::extract(labels, "labels")?;
-    let mut grid = grid.try_borrow_mut().map_err(|_| {
-        PyValueError::new_err("grid: is in use by another call (e.g. from another thread)")
-    })?;
-    let g = &mut grid.inner;
+    let mut grid = grid.get().lock(py);
+    let g = &mut *grid;
     let report = match &pts {
         Floats2::F32(p) => each_label!(&labels, l => voxelize_views(py, g, p, l)),
         Floats2::F64(p) => each_label!(&labels, l => voxelize_views(py, g, p, l)),

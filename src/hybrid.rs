@@ -12,7 +12,9 @@ use pyo3::types::PyDict;
 
 use crate::errors::{run_detached, to_pyerr};
 use crate::grid::PyOccupancyGrid;
-use crate::{args, arrays, int_arg};
+use std::sync::{Mutex, MutexGuard};
+
+use crate::{args, arrays, int_arg, lock};
 
 const COUNT: &str = "a non-negative integer below 2**64";
 int_arg!(heading_bins_arg: Option<usize>, "heading_bins", COUNT);
@@ -209,9 +211,18 @@ impl PyLocalPlan {
 /// 'unreachable' or 'budget_exhausted'. Every keyword is an option of the search (see
 /// `offroad.planner` for what each does); one left out (or None) takes the Rust core's
 /// default, `HybridAStar.default_options()`, and `vehicle` the default `VehicleParams()`.
-#[pyclass(name = "HybridAStar", module = "offroad._planner")]
+///
+/// One planner may be shared between threads: its calls run one at a time, a call waiting,
+/// with the GIL released, for the one before it to end.
+#[pyclass(name = "HybridAStar", module = "offroad._planner", frozen)]
 pub struct PyHybridAStar {
-    inner: HybridAStar,
+    inner: Mutex<HybridAStar>,
+}
+
+impl PyHybridAStar {
+    fn lock(&self, py: Python<'_>) -> MutexGuard<'_, HybridAStar> {
+        lock::lock(py, &self.inner)
+    }
 }
 
 #[pymethods]
@@ -279,7 +290,9 @@ impl PyHybridAStar {
         };
         let vehicle = vehicle.map_or_else(VehicleParams::default, |v| v.inner);
         let inner = HybridAStar::new(vehicle, options).map_err(to_pyerr)?;
-        Ok(PyHybridAStar { inner })
+        Ok(PyHybridAStar {
+            inner: Mutex::new(inner),
+        })
     }
 
     /// The Rust core's default options, by name (what `HybridAStar().options` reports).
@@ -290,16 +303,17 @@ impl PyHybridAStar {
 
     /// Plans from pose `start` to pose `goal` (x, y, heading); returns a `LocalPlan`.
     fn plan(
-        &mut self,
+        &self,
         py: Python<'_>,
         grid: &Bound<'_, PyOccupancyGrid>,
         start: &Bound<'_, PyAny>,
         goal: &Bound<'_, PyAny>,
     ) -> PyResult<PyLocalPlan> {
         let (start, goal) = (args::pose(start, "start")?, args::pose(goal, "goal")?);
-        let g = args::grid(grid)?;
-        let g: &OccupancyGrid = &g.inner;
-        let inner = &mut self.inner;
+        let mut inner = self.lock(py);
+        let inner = &mut *inner;
+        let g = args::grid(py, grid);
+        let g: &OccupancyGrid = &g;
         let plan = run_detached(py, || inner.plan(g, start, goal))?;
         PyLocalPlan::new(py, plan)
     }
@@ -309,7 +323,7 @@ impl PyHybridAStar {
     /// `goal` is the local goal chosen on the path.
     #[pyo3(signature = (grid, pose, path, window=40.0))]
     fn plan_along(
-        &mut self,
+        &self,
         py: Python<'_>,
         grid: &Bound<'_, PyOccupancyGrid>,
         pose: &Bound<'_, PyAny>,
@@ -318,9 +332,10 @@ impl PyHybridAStar {
     ) -> PyResult<PyLocalPlan> {
         let pose = args::pose(pose, "pose")?;
         let path = arrays::cells(path, "path")?;
-        let g = args::grid(grid)?;
-        let g: &OccupancyGrid = &g.inner;
-        let inner = &mut self.inner;
+        let mut inner = self.lock(py);
+        let inner = &mut *inner;
+        let g = args::grid(py, grid);
+        let g: &OccupancyGrid = &g;
         let plan = run_detached(py, || inner.plan_along(g, pose, &path, window))?;
         PyLocalPlan::new(py, plan)
     }
@@ -334,27 +349,29 @@ impl PyHybridAStar {
         pose: &Bound<'_, PyAny>,
     ) -> PyResult<bool> {
         let pose = args::pose(pose, "pose")?;
-        let g = args::grid(grid)?;
-        let g: &OccupancyGrid = &g.inner;
-        let inner = &self.inner;
+        let inner = self.lock(py);
+        let inner = &*inner;
+        let g = args::grid(py, grid);
+        let g: &OccupancyGrid = &g;
         run_detached(py, || inner.collides(g, pose))
     }
 
     #[getter]
-    fn vehicle(&self) -> PyVehicleParams {
+    fn vehicle(&self, py: Python<'_>) -> PyVehicleParams {
         PyVehicleParams {
-            inner: self.inner.vehicle(),
+            inner: self.lock(py).vehicle(),
         }
     }
 
     /// Every option of the search, by name.
     #[getter]
     fn options<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        options_dict(py, &self.inner.options())
+        let options = self.lock(py).options();
+        options_dict(py, &options)
     }
 
-    fn __repr__(&self) -> String {
-        format!("HybridAStar(vehicle={})", self.vehicle().__repr__())
+    fn __repr__(&self, py: Python<'_>) -> String {
+        format!("HybridAStar(vehicle={})", self.vehicle(py).__repr__())
     }
 }
 
@@ -408,7 +425,7 @@ pub fn cluttered_window(
 ) -> PyResult<(Py<PyOccupancyGrid>, PoseTuple, PoseTuple)> {
     let vehicle = vehicle.map_or_else(VehicleParams::default, |v| v.inner);
     let s = run_detached(py, || make_window(seed, &vehicle))?;
-    let grid = Py::new(py, PyOccupancyGrid { inner: s.grid })?;
+    let grid = Py::new(py, PyOccupancyGrid::new_from(s.grid))?;
     let t = |p: [f64; 3]| (p[0], p[1], p[2]);
     Ok((grid, t(s.start), t(s.goal)))
 }

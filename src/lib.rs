@@ -9,6 +9,7 @@ mod dstar;
 mod errors;
 mod grid;
 mod hybrid;
+mod lock;
 
 #[pymodule]
 fn _planner(m: &Bound<'_, PyModule>) -> PyResult<()> {
