@@ -15,7 +15,8 @@ Routes (everything else is a 404, and nothing outside DIR is ever served):
 - `GET /files/PATH`: an image file (png, jpg, jpeg) inside DIR, e.g. `files/images/NAME.png`.
 
 A path with `..` or `.` segments (encoded or not), an empty segment (`//etc/passwd`), a
-backslash, or one that resolves outside DIR (a symlink pointing out) is refused with a 403. A
+backslash, or one that resolves outside DIR (a symlink pointing out) is refused with a 403, on
+`/files/` and on the image routes alike (`offroad.label.session.contained`). A
 POST must be `application/json`, so that another web site cannot submit a form to it; while the
 server listens on a loopback address, requests must name it in their Host header (no DNS
 rebinding). An image file that cannot be read (truncated, larger than `MAX_PIXELS` by its
@@ -37,7 +38,7 @@ from importlib import resources
 from urllib.parse import unquote
 
 from offroad.eval.datasets import IMAGE_SUFFIXES
-from offroad.label.session import LabelSession
+from offroad.label.session import LabelSession, OutsideDir, contained
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -49,6 +50,11 @@ _PAGE_HEADERS = {
     "X-Frame-Options": "DENY",
     "Referrer-Policy": "no-referrer",
 }
+
+
+def _shown(text: str, limit: int = 80) -> str:
+    """`text` quoted for a message, cut to `limit` characters (a request can carry megabytes)."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} chars)"
 
 
 class RequestError(Exception):
@@ -182,13 +188,14 @@ class LabelHandler(BaseHTTPRequestHandler):
 
     def _index(self, text: str) -> int:
         session = self.server.session
-        if not re.fullmatch(r"[0-9]+", text):
+        # More digits than any index has are out of range (int() refuses thousands of digits).
+        if not re.fullmatch(r"[0-9]+", text) or len(text.lstrip("0")) > 18:
             raise RequestError(
                 HTTPStatus.BAD_REQUEST,
-                f"index: expected an image index in 0..{len(session) - 1}, got {text!r}",
+                f"index: expected an image index in 0..{len(session) - 1}, got {_shown(text)}",
             )
         try:
-            return session.check_index(int(text))
+            return session.check_index(int(text.lstrip("0") or "0"))
         except ValueError as e:
             raise RequestError(HTTPStatus.BAD_REQUEST, str(e)) from None
 
@@ -200,20 +207,27 @@ class LabelHandler(BaseHTTPRequestHandler):
                 f"Content-Type: expected application/json, got {ctype or 'none'!r}",
             )
         length = self.headers.get("Content-Length")
-        if length is None or not length.isdigit():
+        # ASCII digits only: str.isdigit also takes digits such as '\u00b2' that int() refuses.
+        if length is None or not re.fullmatch(r"[0-9]+", length):
             raise RequestError(
                 HTTPStatus.LENGTH_REQUIRED, "Content-Length: expected the body's length in bytes"
             )
-        if int(length) > MAX_BODY:
+        if len(length.lstrip("0")) > len(str(MAX_BODY)) or int(length) > MAX_BODY:
             raise RequestError(
                 HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
-                f"body: expected at most {MAX_BODY} bytes, got {length}",
+                f"body: expected at most {MAX_BODY} bytes, got {_shown(length, 20)}",
             )
         raw = self.rfile.read(int(length))
         try:
             body = json.loads(raw)
         except (ValueError, UnicodeDecodeError) as e:
             raise RequestError(HTTPStatus.BAD_REQUEST, f"body: expected JSON, got {e}") from None
+        except RecursionError:
+            raise RequestError(
+                HTTPStatus.BAD_REQUEST,
+                'body: expected a JSON object {"states": {id: state}}, got JSON nested too deep '
+                "to read",
+            ) from None
         if not isinstance(body, dict) or "states" not in body:
             raise RequestError(
                 HTTPStatus.BAD_REQUEST,
@@ -244,21 +258,27 @@ class LabelHandler(BaseHTTPRequestHandler):
         return view
 
     def _file(self, segments: list[str]) -> None:
-        root = self.server.session.root.resolve()
+        root = self.server.session.root
         rel = "/".join(segments[1:])
-        target = (root / rel).resolve()
-        if not target.is_relative_to(root):
-            raise RequestError(HTTPStatus.FORBIDDEN, f"path: {rel!r} leads outside DIR")
-        if target.suffix.lower() not in IMAGE_SUFFIXES:
+        try:
+            target = contained(root, root / rel, f"path: {_shown(rel)}")
+            if target.suffix.lower() not in IMAGE_SUFFIXES:
+                raise RequestError(
+                    HTTPStatus.FORBIDDEN,
+                    f"path: only the images of DIR ({', '.join(IMAGE_SUFFIXES)}) are served, "
+                    f"got {_shown(rel)}",
+                )
+            if not target.is_file():
+                raise RequestError(HTTPStatus.NOT_FOUND, f"path: no image {_shown(rel)} in DIR")
+            data = target.read_bytes()
+        except OutsideDir as e:
+            raise RequestError(HTTPStatus.FORBIDDEN, str(e)) from None
+        except OSError as e:  # a name too long, a file that vanished or may not be read
             raise RequestError(
-                HTTPStatus.FORBIDDEN,
-                f"path: only the images of DIR ({', '.join(IMAGE_SUFFIXES)}) are served, "
-                f"got {rel!r}",
-            )
-        if not target.is_file():
-            raise RequestError(HTTPStatus.NOT_FOUND, f"path: no image {rel!r} in DIR")
+                HTTPStatus.NOT_FOUND, f"path: no image {_shown(rel)} in DIR ({e.strerror})"
+            ) from None
         ctype = {".png": "image/png", ".bmp": "image/bmp"}.get(target.suffix.lower(), "image/jpeg")
-        self._send(HTTPStatus.OK, target.read_bytes(), ctype)
+        self._send(HTTPStatus.OK, data, ctype)
 
     def _handle(self, method: str) -> None:
         self._check_host()
@@ -291,8 +311,15 @@ class LabelHandler(BaseHTTPRequestHandler):
                     self._send(HTTPStatus.OK, session.annotated_png(index), "image/png")
                 else:
                     self._send(HTTPStatus.OK, session.overlay_png(index), "image/png")
+            except OutsideDir as e:
+                raise RequestError(HTTPStatus.FORBIDDEN, str(e)) from None
             except ValueError as e:
                 raise RequestError(HTTPStatus.UNPROCESSABLE_ENTITY, str(e)) from None
+            except OSError as e:  # the image vanished or may not be read
+                raise RequestError(
+                    HTTPStatus.UNPROCESSABLE_ENTITY,
+                    f"image: {session.images[index].name!r} cannot be read ({e.strerror})",
+                ) from None
         else:
             body = self._body()
             try:
@@ -301,6 +328,8 @@ class LabelHandler(BaseHTTPRequestHandler):
                     self._json(self._view(index))
                     return
                 saved = session.save(index, body["states"])
+            except OutsideDir as e:
+                raise RequestError(HTTPStatus.FORBIDDEN, str(e)) from None
             except ValueError as e:
                 raise RequestError(HTTPStatus.BAD_REQUEST, str(e)) from None
             except OSError as e:

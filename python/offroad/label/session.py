@@ -16,6 +16,7 @@ that reopening shows exactly what was saved and resetting a mask takes its pixel
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import threading
@@ -44,6 +45,22 @@ def next_state(state: str) -> str:
     if state not in _NEXT:
         raise ValueError(f"state: expected one of {list(STATES)}, got {state!r}")
     return _NEXT[state]
+
+
+class OutsideDir(ValueError):
+    """A path of the folder that leads outside it (a symlink pointing out)."""
+
+
+def contained(root: Path, path: Path, what: str) -> Path:
+    """`path` with its symlinks followed, when that lies inside `root` (its symlinks followed
+    too); an `OutsideDir` starting with `what` otherwise. The one rule for every file the
+    labelling tool reads, so that no route serves what another refuses. An OSError (a name
+    too long, a symlink loop) passes through."""
+    base = Path(root).resolve()
+    target = Path(path).resolve()
+    if not target.is_relative_to(base):
+        raise OutsideDir(f"{what} leads outside DIR")
+    return target
 
 
 def find_images(root: Path | str) -> list[Path]:
@@ -176,6 +193,24 @@ class LabelSession:
         self._segment_lock = threading.Lock()
         self._cache: OrderedDict[int, tuple[np.ndarray, Segmentation]] = OrderedDict()
         self._drafts: dict[int, Draft] = {}
+        self._remove_leftovers()
+
+    def _remove_leftovers(self) -> None:
+        """Removes the temporaries (`masks/.NAME.png.*.tmp`, `masks/.NAME.json.*.tmp`) that a save
+        interrupted before its rename left: never read, they would only pile up."""
+        if not self.masks_dir.is_dir():
+            return
+        try:
+            contained(self.root, self.masks_dir, "masks/")
+        except OutsideDir:  # a masks/ symlinked elsewhere: not DIR's files to remove
+            return
+        prefixes = tuple(f".{p.stem}.{ext}." for p in self.images for ext in ("png", "json"))
+        for p in self.masks_dir.iterdir():
+            if p.name.startswith(prefixes) and p.name.endswith(".tmp") and not p.is_dir():
+                # Gone already (another session) or not ours to remove (a read-only DIR): the
+                # folder can still be labelled.
+                with contextlib.suppress(OSError):
+                    p.unlink()
 
     # Which images, and which are done.
 
@@ -195,6 +230,13 @@ class LabelSession:
                 f"index: expected an image index in 0..{len(self.images) - 1}, got {index}"
             )
         return int(index)
+
+    def image_path(self, index: int) -> Path:
+        """Image `index`'s file with its symlinks followed; an `OutsideDir` naming the image
+        when that lies outside the folder."""
+        path = self.images[self.check_index(index)]
+        rel = path.relative_to(self.root).as_posix()
+        return contained(self.root, path, f"image: {rel!r}")
 
     def mask_path(self, index: int) -> Path:
         return self.masks_dir / f"{self.images[self.check_index(index)].stem}.png"
@@ -227,7 +269,7 @@ class LabelSession:
             with self._lock:  # another request may have made it meanwhile
                 if index in self._cache:
                     return self._cache[index]
-            image = read_rgb(self.images[index])
+            image = read_rgb(self.image_path(index))
             assert self.segmenter is not None
             result = (image, segment_frame(self.segmenter, image, self.config))
         with self._lock:
@@ -257,7 +299,10 @@ class LabelSession:
         path = self.mask_path(index)
         if not path.is_file():
             return Draft({}, None)
-        data = path.read_bytes()
+        try:
+            data = contained(self.root, path, f"masks/{path.name}").read_bytes()
+        except OutsideDir as e:
+            return Draft({}, None, note=f"{e}: starting empty (saving replaces it)")
         try:
             check_image_file(path, data, "mask")
             saved = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE)
@@ -273,10 +318,20 @@ class LabelSession:
             )
         saved_mask = saved > 127
         try:
-            record = json.loads(self.record_path(index).read_text())
-        except (OSError, ValueError):
+            rpath = self.record_path(index)
+            record = json.loads(contained(self.root, rpath, f"masks/{rpath.name}").read_text())
+        except (OSError, ValueError, RecursionError):  # OutsideDir is a ValueError
             record = None
         expected = self._record(seg, data, {})
+        if isinstance(record, dict) and record.get("mask_sha256") != expected["mask_sha256"]:
+            # The mask and its record are of different saves (one interrupted between its two
+            # writes, or a file replaced): neither says what the other meant.
+            return Draft(
+                {},
+                None,
+                note=f"masks/{path.name} and masks/{rpath.name} are from different saves "
+                "(an interrupted save, or another tool): starting empty (saving replaces both)",
+            )
         same = isinstance(record, dict) and all(
             record.get(k) == expected[k]
             for k in ("segmenter", "config", "shape", "ids", "areas", "mask_sha256")
@@ -286,7 +341,7 @@ class LabelSession:
                 ""
                 if record is None
                 else (
-                    "the saved buttons were made from another segmentation or another mask: "
+                    "the saved buttons were made from another segmentation: "
                     "starting from the saved mask with every button neutral"
                 )
             )
@@ -336,6 +391,8 @@ class LabelSession:
         _, seg = self.segmentation(index)
         d = self.draft(index)
         path = self.mask_path(index)
+        if self.masks_dir.exists():  # a masks/ symlinked elsewhere would write outside DIR
+            contained(self.root, self.masks_dir, "masks/")
         # One save at a time, and no click in between (the lock never waits on segmentation).
         with self._lock:
             truth = self._truth(seg, d)
