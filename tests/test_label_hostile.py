@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import http.client
 import json
+import socket
+import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -182,3 +185,61 @@ def test_a_masks_folder_symlinked_outside_dir_is_not_written(tmp_path: Path) -> 
     with pytest.raises(ValueError, match=r"^masks/ leads outside DIR"):
         s.save(0, {})
     assert sorted(p.name for p in outside.iterdir()) == [".frame_000.png.abc.tmp"]
+
+
+def test_idle_connections_time_out_and_are_bounded_in_number(tmp_path: Path) -> None:
+    make_folder(tmp_path, 1)
+    server = make_server(LabelSession(tmp_path), port=0, timeout=1.0, max_connections=4)
+    serve_in_thread(server)
+    idle: list[socket.socket] = []
+    try:
+        for k in range(4):  # two that never send their body, two that send nothing
+            sock = socket.create_connection(("127.0.0.1", server.port), timeout=10)
+            if k < 2:
+                sock.sendall(
+                    f"POST /api/image/0/save HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n"
+                    "Content-Type: application/json\r\nContent-Length: 100\r\n\r\n{".encode()
+                )
+            idle.append(sock)
+        deadline = time.monotonic() + 5
+        while server.open_connections < 4 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert server.open_connections == 4
+        threads = threading.active_count()
+        # A fifth at once is answered 503 straight away, without a thread.
+        started = time.monotonic()
+        status, data = request(server, "GET", "/api/session")
+        assert status == 503 and json.loads(data)["error"].startswith("connections: ")
+        assert time.monotonic() - started < 0.9 and threading.active_count() <= threads
+        # The silent ones are let go after the timeout: a 408 for a missing body.
+        for sock in idle[:2]:
+            answer = sock.recv(4096)
+            assert answer.startswith(b"HTTP/1.0 408") or answer.startswith(b"HTTP/1.1 408")
+            assert b"body: expected 100 bytes within 1 s" in answer
+        for sock in idle[2:]:
+            assert sock.recv(4096) == b""  # closed
+        deadline = time.monotonic() + 5
+        while server.open_connections and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert server.open_connections == 0
+        status, _ = request(server, "GET", "/api/session")
+        assert status == 200
+    finally:
+        for sock in idle:
+            sock.close()
+        server.shutdown()
+        server.server_close()
+
+
+def test_the_connection_limits_are_checked(tmp_path: Path) -> None:
+    make_folder(tmp_path, 1)
+    session = LabelSession(tmp_path)
+    for kwargs, match in (
+        ({"timeout": 0}, "^timeout: expected a positive number"),
+        ({"timeout": float("nan")}, "^timeout: expected a positive number"),
+        ({"timeout": "10"}, "^timeout: expected a positive number"),
+        ({"max_connections": 0}, "^max_connections: expected a positive integer"),
+        ({"max_connections": 2.5}, "^max_connections: expected a positive integer"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            make_server(session, port=0, **kwargs)  # type: ignore[arg-type]

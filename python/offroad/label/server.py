@@ -35,6 +35,7 @@ from dataclasses import asdict
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
+from typing import Any
 from urllib.parse import unquote
 
 from offroad.eval.datasets import IMAGE_SUFFIXES
@@ -43,6 +44,8 @@ from offroad.label.session import LabelSession, OutsideDir, contained
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 MAX_BODY = 1 << 20  # bytes a POST may carry
+DEFAULT_TIMEOUT = 10.0  # seconds a connection may stay silent (headers or body unsent)
+DEFAULT_MAX_CONNECTIONS = 32  # connections served at once; more are answered 503
 _IMAGE_ROUTE = re.compile(r"^/api/image/([^/]+)(?:/(annotated\.png|truth\.png|states|save))?$")
 _PAGE_HEADERS = {
     "Content-Security-Policy": "default-src 'none'; img-src 'self'; script-src 'unsafe-inline'; "
@@ -85,10 +88,36 @@ class LabelServer(ThreadingHTTPServer):
     daemon_threads = True
 
     def __init__(
-        self, session: LabelSession, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT
+        self,
+        session: LabelSession,
+        host: str = DEFAULT_HOST,
+        port: int = DEFAULT_PORT,
+        timeout: float = DEFAULT_TIMEOUT,
+        max_connections: int = DEFAULT_MAX_CONNECTIONS,
     ) -> None:
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise ValueError(f"port: expected 0..65535 (0: any free port), got {port!r}")
+        if (
+            isinstance(timeout, bool)
+            or not isinstance(timeout, int | float)
+            or not 0 < timeout < float("inf")
+        ):
+            raise ValueError(f"timeout: expected a positive number of seconds, got {timeout!r}")
+        if isinstance(max_connections, bool) or not isinstance(max_connections, int):
+            raise ValueError(
+                f"max_connections: expected a positive integer, got {max_connections!r}"
+            )
+        if max_connections < 1:
+            raise ValueError(
+                f"max_connections: expected a positive integer, got {max_connections!r}"
+            )
+        # A connection that sends nothing (or not all its body) holds a thread for at most
+        # `timeout` seconds, and at most `max_connections` threads are held at once.
+        self.timeout_s = float(timeout)
+        self.max_connections = max_connections
+        self._slots = threading.BoundedSemaphore(max_connections)
+        self._open = 0
+        self._open_lock = threading.Lock()
         self.session = session
         self.log_requests = False
         self.page = page_html()
@@ -106,6 +135,55 @@ class LabelServer(ThreadingHTTPServer):
             )
 
     @property
+    def open_connections(self) -> int:
+        """How many connections are being served now."""
+        with self._open_lock:
+            return self._open
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        if not self._slots.acquire(blocking=False):
+            self._refuse(request)
+            return
+        with self._open_lock:
+            self._open += 1
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._release()
+            raise
+
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        with self._open_lock:
+            self._open -= 1
+        self._slots.release()
+
+    def _refuse(self, request: Any) -> None:
+        """Answers a connection beyond `max_connections` with a 503 and closes it, without a
+        thread (and without waiting on a client that does not read)."""
+        body = json.dumps(
+            {
+                "error": f"connections: expected at most {self.max_connections} at once, try again",
+                "status": 503,
+            }
+        ).encode()
+        head = (
+            "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n"
+            f"Content-Length: {len(body)}\r\nConnection: close\r\nRetry-After: 1\r\n\r\n"
+        )
+        try:
+            request.setblocking(False)
+            request.send(head.encode() + body)
+        except OSError:
+            pass
+        self.shutdown_request(request)
+
+    @property
     def url(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"http://{host}:{self.port}/"
@@ -117,6 +195,10 @@ class LabelHandler(BaseHTTPRequestHandler):
     server: LabelServer
     server_version = "offroad-label"
     sys_version = ""
+
+    def setup(self) -> None:
+        super().setup()
+        self.connection.settimeout(self.server.timeout_s)  # rfile and wfile read this socket
 
     def log_message(self, format: str, *args: object) -> None:  # noqa: A002 - stdlib's name
         if self.server.log_requests:
@@ -217,7 +299,19 @@ class LabelHandler(BaseHTTPRequestHandler):
                 HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
                 f"body: expected at most {MAX_BODY} bytes, got {_shown(length, 20)}",
             )
-        raw = self.rfile.read(int(length))
+        try:
+            raw = self.rfile.read(int(length))
+        except TimeoutError:
+            self.close_connection = True
+            raise RequestError(
+                HTTPStatus.REQUEST_TIMEOUT,
+                f"body: expected {length} bytes within {self.server.timeout_s:g} s",
+            ) from None
+        if len(raw) < int(length):
+            self.close_connection = True
+            raise RequestError(
+                HTTPStatus.BAD_REQUEST, f"body: expected {length} bytes, got {len(raw)}"
+            )
         try:
             body = json.loads(raw)
         except (ValueError, UnicodeDecodeError) as e:
@@ -352,8 +446,8 @@ class LabelHandler(BaseHTTPRequestHandler):
             self._error(e.status, str(e))
         except UnicodeDecodeError:
             self._error(HTTPStatus.BAD_REQUEST, "path: expected UTF-8 after percent-decoding")
-        except (BrokenPipeError, ConnectionResetError):
-            pass
+        except (BrokenPipeError, ConnectionResetError, TimeoutError):
+            self.close_connection = True
         except Exception as e:  # noqa: BLE001 - a message for the page, not a dropped request
             self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"{type(e).__name__}: {e}")
 
@@ -374,10 +468,16 @@ class LabelHandler(BaseHTTPRequestHandler):
 
 
 def make_server(
-    session: LabelSession, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT
+    session: LabelSession,
+    host: str = DEFAULT_HOST,
+    port: int = DEFAULT_PORT,
+    timeout: float = DEFAULT_TIMEOUT,
+    max_connections: int = DEFAULT_MAX_CONNECTIONS,
 ) -> LabelServer:
-    """A server for `session` bound to `host`:`port` (0: any free port), not yet serving."""
-    return LabelServer(session, host, port)
+    """A server for `session` bound to `host`:`port` (0: any free port), not yet serving; a
+    connection silent for `timeout` seconds is closed (a 408 when its body is missing), and
+    beyond `max_connections` at once a connection is answered 503."""
+    return LabelServer(session, host, port, timeout, max_connections)
 
 
 def serve_in_thread(server: LabelServer) -> threading.Thread:
