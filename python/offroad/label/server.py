@@ -15,7 +15,8 @@ Routes (everything else is a 404, and nothing outside DIR is ever served):
 - `GET /files/PATH`: an image file (png, jpg, jpeg) inside DIR, e.g. `files/images/NAME.png`.
 
 A path with `..` or `.` segments (encoded or not), an empty segment (`//etc/passwd`), a
-backslash, or one that resolves outside DIR (a symlink pointing out) is refused with a 403. A
+backslash, or one that resolves outside DIR (a symlink pointing out) is refused with a 403, on
+`/files/` and on the image routes alike (`offroad.label.session.contained`). A
 POST must be `application/json`, so that another web site cannot submit a form to it; while the
 server listens on a loopback address, requests must name it in their Host header (no DNS
 rebinding). An image file that cannot be read (truncated, larger than `MAX_PIXELS` by its
@@ -34,14 +35,17 @@ from dataclasses import asdict
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
+from typing import Any
 from urllib.parse import unquote
 
 from offroad.eval.datasets import IMAGE_SUFFIXES
-from offroad.label.session import LabelSession
+from offroad.label.session import LabelSession, OutsideDir, contained
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 MAX_BODY = 1 << 20  # bytes a POST may carry
+DEFAULT_TIMEOUT = 10.0  # seconds a connection may stay silent (headers or body unsent)
+DEFAULT_MAX_CONNECTIONS = 32  # connections served at once; more are answered 503
 _IMAGE_ROUTE = re.compile(r"^/api/image/([^/]+)(?:/(annotated\.png|truth\.png|states|save))?$")
 _PAGE_HEADERS = {
     "Content-Security-Policy": "default-src 'none'; img-src 'self'; script-src 'unsafe-inline'; "
@@ -49,6 +53,11 @@ _PAGE_HEADERS = {
     "X-Frame-Options": "DENY",
     "Referrer-Policy": "no-referrer",
 }
+
+
+def _shown(text: str, limit: int = 80) -> str:
+    """`text` quoted for a message, cut to `limit` characters (a request can carry megabytes)."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} chars)"
 
 
 class RequestError(Exception):
@@ -79,10 +88,36 @@ class LabelServer(ThreadingHTTPServer):
     daemon_threads = True
 
     def __init__(
-        self, session: LabelSession, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT
+        self,
+        session: LabelSession,
+        host: str = DEFAULT_HOST,
+        port: int = DEFAULT_PORT,
+        timeout: float = DEFAULT_TIMEOUT,
+        max_connections: int = DEFAULT_MAX_CONNECTIONS,
     ) -> None:
         if not isinstance(port, int) or not 0 <= port <= 65535:
             raise ValueError(f"port: expected 0..65535 (0: any free port), got {port!r}")
+        if (
+            isinstance(timeout, bool)
+            or not isinstance(timeout, int | float)
+            or not 0 < timeout < float("inf")
+        ):
+            raise ValueError(f"timeout: expected a positive number of seconds, got {timeout!r}")
+        if isinstance(max_connections, bool) or not isinstance(max_connections, int):
+            raise ValueError(
+                f"max_connections: expected a positive integer, got {max_connections!r}"
+            )
+        if max_connections < 1:
+            raise ValueError(
+                f"max_connections: expected a positive integer, got {max_connections!r}"
+            )
+        # A connection that sends nothing (or not all its body) holds a thread for at most
+        # `timeout` seconds, and at most `max_connections` threads are held at once.
+        self.timeout_s = float(timeout)
+        self.max_connections = max_connections
+        self._slots = threading.BoundedSemaphore(max_connections)
+        self._open = 0
+        self._open_lock = threading.Lock()
         self.session = session
         self.log_requests = False
         self.page = page_html()
@@ -100,6 +135,55 @@ class LabelServer(ThreadingHTTPServer):
             )
 
     @property
+    def open_connections(self) -> int:
+        """How many connections are being served now."""
+        with self._open_lock:
+            return self._open
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        if not self._slots.acquire(blocking=False):
+            self._refuse(request)
+            return
+        with self._open_lock:
+            self._open += 1
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._release()
+            raise
+
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        with self._open_lock:
+            self._open -= 1
+        self._slots.release()
+
+    def _refuse(self, request: Any) -> None:
+        """Answers a connection beyond `max_connections` with a 503 and closes it, without a
+        thread (and without waiting on a client that does not read)."""
+        body = json.dumps(
+            {
+                "error": f"connections: expected at most {self.max_connections} at once, try again",
+                "status": 503,
+            }
+        ).encode()
+        head = (
+            "HTTP/1.1 503 Service Unavailable\r\nContent-Type: application/json\r\n"
+            f"Content-Length: {len(body)}\r\nConnection: close\r\nRetry-After: 1\r\n\r\n"
+        )
+        try:
+            request.setblocking(False)
+            request.send(head.encode() + body)
+        except OSError:
+            pass
+        self.shutdown_request(request)
+
+    @property
     def url(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"http://{host}:{self.port}/"
@@ -111,6 +195,10 @@ class LabelHandler(BaseHTTPRequestHandler):
     server: LabelServer
     server_version = "offroad-label"
     sys_version = ""
+
+    def setup(self) -> None:
+        super().setup()
+        self.connection.settimeout(self.server.timeout_s)  # rfile and wfile read this socket
 
     def log_message(self, format: str, *args: object) -> None:  # noqa: A002 - stdlib's name
         if self.server.log_requests:
@@ -182,13 +270,14 @@ class LabelHandler(BaseHTTPRequestHandler):
 
     def _index(self, text: str) -> int:
         session = self.server.session
-        if not re.fullmatch(r"[0-9]+", text):
+        # More digits than any index has are out of range (int() refuses thousands of digits).
+        if not re.fullmatch(r"[0-9]+", text) or len(text.lstrip("0")) > 18:
             raise RequestError(
                 HTTPStatus.BAD_REQUEST,
-                f"index: expected an image index in 0..{len(session) - 1}, got {text!r}",
+                f"index: expected an image index in 0..{len(session) - 1}, got {_shown(text)}",
             )
         try:
-            return session.check_index(int(text))
+            return session.check_index(int(text.lstrip("0") or "0"))
         except ValueError as e:
             raise RequestError(HTTPStatus.BAD_REQUEST, str(e)) from None
 
@@ -200,20 +289,39 @@ class LabelHandler(BaseHTTPRequestHandler):
                 f"Content-Type: expected application/json, got {ctype or 'none'!r}",
             )
         length = self.headers.get("Content-Length")
-        if length is None or not length.isdigit():
+        # ASCII digits only: str.isdigit also takes digits such as '\u00b2' that int() refuses.
+        if length is None or not re.fullmatch(r"[0-9]+", length):
             raise RequestError(
                 HTTPStatus.LENGTH_REQUIRED, "Content-Length: expected the body's length in bytes"
             )
-        if int(length) > MAX_BODY:
+        if len(length.lstrip("0")) > len(str(MAX_BODY)) or int(length) > MAX_BODY:
             raise RequestError(
                 HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
-                f"body: expected at most {MAX_BODY} bytes, got {length}",
+                f"body: expected at most {MAX_BODY} bytes, got {_shown(length, 20)}",
             )
-        raw = self.rfile.read(int(length))
+        try:
+            raw = self.rfile.read(int(length))
+        except TimeoutError:
+            self.close_connection = True
+            raise RequestError(
+                HTTPStatus.REQUEST_TIMEOUT,
+                f"body: expected {length} bytes within {self.server.timeout_s:g} s",
+            ) from None
+        if len(raw) < int(length):
+            self.close_connection = True
+            raise RequestError(
+                HTTPStatus.BAD_REQUEST, f"body: expected {length} bytes, got {len(raw)}"
+            )
         try:
             body = json.loads(raw)
         except (ValueError, UnicodeDecodeError) as e:
             raise RequestError(HTTPStatus.BAD_REQUEST, f"body: expected JSON, got {e}") from None
+        except RecursionError:
+            raise RequestError(
+                HTTPStatus.BAD_REQUEST,
+                'body: expected a JSON object {"states": {id: state}}, got JSON nested too deep '
+                "to read",
+            ) from None
         if not isinstance(body, dict) or "states" not in body:
             raise RequestError(
                 HTTPStatus.BAD_REQUEST,
@@ -244,21 +352,27 @@ class LabelHandler(BaseHTTPRequestHandler):
         return view
 
     def _file(self, segments: list[str]) -> None:
-        root = self.server.session.root.resolve()
+        root = self.server.session.root
         rel = "/".join(segments[1:])
-        target = (root / rel).resolve()
-        if not target.is_relative_to(root):
-            raise RequestError(HTTPStatus.FORBIDDEN, f"path: {rel!r} leads outside DIR")
-        if target.suffix.lower() not in IMAGE_SUFFIXES:
+        try:
+            target = contained(root, root / rel, f"path: {_shown(rel)}")
+            if target.suffix.lower() not in IMAGE_SUFFIXES:
+                raise RequestError(
+                    HTTPStatus.FORBIDDEN,
+                    f"path: only the images of DIR ({', '.join(IMAGE_SUFFIXES)}) are served, "
+                    f"got {_shown(rel)}",
+                )
+            if not target.is_file():
+                raise RequestError(HTTPStatus.NOT_FOUND, f"path: no image {_shown(rel)} in DIR")
+            data = target.read_bytes()
+        except OutsideDir as e:
+            raise RequestError(HTTPStatus.FORBIDDEN, str(e)) from None
+        except OSError as e:  # a name too long, a file that vanished or may not be read
             raise RequestError(
-                HTTPStatus.FORBIDDEN,
-                f"path: only the images of DIR ({', '.join(IMAGE_SUFFIXES)}) are served, "
-                f"got {rel!r}",
-            )
-        if not target.is_file():
-            raise RequestError(HTTPStatus.NOT_FOUND, f"path: no image {rel!r} in DIR")
+                HTTPStatus.NOT_FOUND, f"path: no image {_shown(rel)} in DIR ({e.strerror})"
+            ) from None
         ctype = {".png": "image/png", ".bmp": "image/bmp"}.get(target.suffix.lower(), "image/jpeg")
-        self._send(HTTPStatus.OK, target.read_bytes(), ctype)
+        self._send(HTTPStatus.OK, data, ctype)
 
     def _handle(self, method: str) -> None:
         self._check_host()
@@ -291,8 +405,15 @@ class LabelHandler(BaseHTTPRequestHandler):
                     self._send(HTTPStatus.OK, session.annotated_png(index), "image/png")
                 else:
                     self._send(HTTPStatus.OK, session.overlay_png(index), "image/png")
+            except OutsideDir as e:
+                raise RequestError(HTTPStatus.FORBIDDEN, str(e)) from None
             except ValueError as e:
                 raise RequestError(HTTPStatus.UNPROCESSABLE_ENTITY, str(e)) from None
+            except OSError as e:  # the image vanished or may not be read
+                raise RequestError(
+                    HTTPStatus.UNPROCESSABLE_ENTITY,
+                    f"image: {session.images[index].name!r} cannot be read ({e.strerror})",
+                ) from None
         else:
             body = self._body()
             try:
@@ -301,6 +422,8 @@ class LabelHandler(BaseHTTPRequestHandler):
                     self._json(self._view(index))
                     return
                 saved = session.save(index, body["states"])
+            except OutsideDir as e:
+                raise RequestError(HTTPStatus.FORBIDDEN, str(e)) from None
             except ValueError as e:
                 raise RequestError(HTTPStatus.BAD_REQUEST, str(e)) from None
             except OSError as e:
@@ -323,8 +446,8 @@ class LabelHandler(BaseHTTPRequestHandler):
             self._error(e.status, str(e))
         except UnicodeDecodeError:
             self._error(HTTPStatus.BAD_REQUEST, "path: expected UTF-8 after percent-decoding")
-        except (BrokenPipeError, ConnectionResetError):
-            pass
+        except (BrokenPipeError, ConnectionResetError, TimeoutError):
+            self.close_connection = True
         except Exception as e:  # noqa: BLE001 - a message for the page, not a dropped request
             self._error(HTTPStatus.INTERNAL_SERVER_ERROR, f"{type(e).__name__}: {e}")
 
@@ -345,10 +468,16 @@ class LabelHandler(BaseHTTPRequestHandler):
 
 
 def make_server(
-    session: LabelSession, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT
+    session: LabelSession,
+    host: str = DEFAULT_HOST,
+    port: int = DEFAULT_PORT,
+    timeout: float = DEFAULT_TIMEOUT,
+    max_connections: int = DEFAULT_MAX_CONNECTIONS,
 ) -> LabelServer:
-    """A server for `session` bound to `host`:`port` (0: any free port), not yet serving."""
-    return LabelServer(session, host, port)
+    """A server for `session` bound to `host`:`port` (0: any free port), not yet serving; a
+    connection silent for `timeout` seconds is closed (a 408 when its body is missing), and
+    beyond `max_connections` at once a connection is answered 503."""
+    return LabelServer(session, host, port, timeout, max_connections)
 
 
 def serve_in_thread(server: LabelServer) -> threading.Thread:
