@@ -360,6 +360,10 @@ def test_the_server_listens_on_loopback_unless_told_otherwise(tmp_path: Path) ->
         server.server_close()
     params = inspect.signature(cli.label.label).parameters
     assert params["host"].default == "127.0.0.1" and params["port"].default == 8765
+    # the command's connection limits are the server's own defaults
+    server_defaults = inspect.signature(make_server).parameters
+    for name in ("timeout", "max_connections"):
+        assert params[name].default == server_defaults[name].default, name
     with pytest.raises(ValueError, match="^port: expected"):
         make_server(LabelSession(tmp_path), port=70000)
 

@@ -37,6 +37,11 @@ class GridConfig:
         )
 
 
+# The labelling server (`offroad label`): seconds a connection may stay silent (headers or body
+# unsent) before it is closed, and connections served at once (more are answered 503).
+LABEL_TIMEOUT = 10.0
+LABEL_MAX_CONNECTIONS = 32
+
 # The longest side `offroad segment` works at, in pixels: a larger photo is first downscaled
 # (`perception.pipeline.fit_within`), so that a 10000 x 10000 photo costs the segmenter what a
 # 2048 x 2048 one does.

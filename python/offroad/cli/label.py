@@ -10,6 +10,7 @@ import typer
 
 from offroad.cli import tables
 from offroad.cli.common import SegmenterOpt, console, user_errors
+from offroad.config import LABEL_MAX_CONNECTIONS, LABEL_TIMEOUT
 
 
 def label(
@@ -26,6 +27,13 @@ def label(
     ] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=0, max=65535, help="Port (0: any free one).")] = 8765,
     log: Annotated[bool, typer.Option(help="Print every request.")] = False,
+    timeout: Annotated[
+        float,
+        typer.Option(min=0.1, max=3600.0, help="Seconds a silent connection is kept open."),
+    ] = LABEL_TIMEOUT,
+    max_connections: Annotated[
+        int, typer.Option(min=1, max=10_000, help="Connections served at once (more: 503).")
+    ] = LABEL_MAX_CONNECTIONS,
 ) -> None:
     """Label drivable ground truth in a local web page: each image of DIR is segmented with the
     pipeline's parameters and numbered; each mask's button adds it (one click), subtracts it
@@ -39,7 +47,7 @@ def label(
     with user_errors(
         OSError, ValueError, prefix=f"error: host/port: cannot listen on {host}:{port}: "
     ):
-        server = make_server(session, host, port)
+        server = make_server(session, host, port, timeout, max_connections)
     console.print(tables.label_folder(session, directory, segmenter), highlight=False)
     if not is_loopback(host):
         console.print(

@@ -38,14 +38,15 @@ from importlib import resources
 from typing import Any
 from urllib.parse import unquote
 
+from offroad.config import LABEL_MAX_CONNECTIONS, LABEL_TIMEOUT
 from offroad.eval.datasets import IMAGE_SUFFIXES
 from offroad.label.session import LabelSession, OutsideDir, contained
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 MAX_BODY = 1 << 20  # bytes a POST may carry
-DEFAULT_TIMEOUT = 10.0  # seconds a connection may stay silent (headers or body unsent)
-DEFAULT_MAX_CONNECTIONS = 32  # connections served at once; more are answered 503
+DEFAULT_TIMEOUT = LABEL_TIMEOUT
+DEFAULT_MAX_CONNECTIONS = LABEL_MAX_CONNECTIONS
 _IMAGE_ROUTE = re.compile(r"^/api/image/([^/]+)(?:/(annotated\.png|truth\.png|states|save))?$")
 _PAGE_HEADERS = {
     "Content-Security-Policy": "default-src 'none'; img-src 'self'; script-src 'unsafe-inline'; "
