@@ -3,10 +3,17 @@ regions (sky, grass, a dirt trail, a rock), made in a temporary folder, never in
 
 from __future__ import annotations
 
+import http.client
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
+
+from offroad.label import LabelServer, LabelSession, make_server
+from offroad.label.server import serve_in_thread
 
 SKY, GRASS, DIRT, ROCK = (135, 190, 235), (40, 140, 40), (150, 110, 60), (90, 90, 90)
 
@@ -38,3 +45,42 @@ def make_folder(root: Path, count: int = 3, subfolder: bool = True) -> list[Path
         cv2.imwrite(str(p), cv2.cvtColor(synthetic_image(k), cv2.COLOR_RGB2BGR))
         paths.append(p)
     return paths
+
+
+@contextmanager
+def serving(root: Path, **server_args: Any) -> Iterator[LabelServer]:
+    """A labelling server for the folder `root` on a free port of 127.0.0.1, serving in a
+    thread until the block ends."""
+    server = make_server(LabelSession(root), port=0, **server_args)
+    serve_in_thread(server)
+    try:
+        yield server
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def request(
+    server: LabelServer,
+    method: str,
+    path: str,
+    body: bytes | None = None,
+    headers: dict[str, str] | None = None,
+) -> tuple[int, dict[str, str], bytes]:
+    """A raw request to `server`: `path` is sent exactly as given (no normalising), with a Host
+    header naming the server unless `headers` gives one, and a Content-Length for a `body`
+    unless `headers` gives one. The status, the headers (lower-case names) and the body."""
+    sent = {"Host": f"127.0.0.1:{server.port}", **(headers or {})}
+    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
+    try:
+        conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+        for k, v in sent.items():
+            conn.putheader(k, v)
+        if body is not None and "Content-Length" not in sent:
+            conn.putheader("Content-Length", str(len(body)))
+        conn.endheaders(body)
+        r = conn.getresponse()
+        return r.status, {k.lower(): v for k, v in r.getheaders()}, r.read()
+    finally:
+        conn.close()
+

@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
 from offroad.cli import app
 from offroad.eval import datasets
@@ -540,37 +540,39 @@ def spoil(root: Path, kind: str) -> tuple[str, str]:
     return "masks/two.png", "expected a one-channel image"
 
 
+# Each command with each kind of bad sample `spoil` makes.
+BAD_SAMPLES = [(c, k) for c in ("seg", "prompts") for k in ("truncated", "size", "channels")]
 EVAL_ARGS = {
     "seg": ["--reasoner", "oracle"],
     "prompts": ["--reasoner", "oracle", "--repeats", "1"],
 }
 
 
-@pytest.mark.parametrize("command", ["seg", "prompts"])
-@pytest.mark.parametrize("kind", ["truncated", "size", "channels"])
+def run_eval(command: str, root: Path, out: Path, *more: str) -> Result:
+    """`offroad eval COMMAND` on the generic dataset at `root`, with the oracle."""
+    args = ["eval", command, "--dataset", "generic", "--root", str(root)]
+    return runner.invoke(app, [*args, *EVAL_ARGS[command], "--out", str(out), *more])
+
+
+@pytest.mark.parametrize(("command", "kind"), BAD_SAMPLES)
 def test_cli_eval_names_a_bad_sample_in_one_line(
     quadrants: Path, tmp_path: Path, command: str, kind: str
 ) -> None:
     file, words = spoil(quadrants, kind)
-    args = ["eval", command, "--dataset", "generic", "--root", str(quadrants)]
-    args += [*EVAL_ARGS[command], "--out", str(tmp_path / "out")]
-    result = runner.invoke(app, args)
+    result = run_eval(command, quadrants, tmp_path / "out")
     assert result.exit_code == 2, result.output
     last = result.output.strip().splitlines()[-1]
     assert words in last and file in last and "--skip-bad" in last, result.output
     assert "Traceback" not in result.output and "TaskError" not in result.output
 
 
-@pytest.mark.parametrize("command", ["seg", "prompts"])
-@pytest.mark.parametrize("kind", ["truncated", "size", "channels"])
+@pytest.mark.parametrize(("command", "kind"), BAD_SAMPLES)
 def test_cli_eval_skip_bad_goes_on_and_reports_what_it_skipped(
     quadrants: Path, tmp_path: Path, command: str, kind: str
 ) -> None:
     file, words = spoil(quadrants, kind)
     out = tmp_path / "out"
-    args = ["eval", command, "--dataset", "generic", "--root", str(quadrants)]
-    args += [*EVAL_ARGS[command], "--out", str(out), "--skip-bad"]
-    result = runner.invoke(app, args)
+    result = run_eval(command, quadrants, out, "--skip-bad")
     assert result.exit_code == 0, result.output
     flat = " ".join(result.output.split())
     assert "skipped 1 bad image(s):" in flat and "two: " in flat and words in flat

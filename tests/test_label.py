@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from label_helpers import make_folder, synthetic_image
+from label_helpers import make_folder, request, serving, synthetic_image
 from offroad import cli
 from offroad.config import PerceptionConfig
 from offroad.label import (
@@ -317,30 +317,9 @@ def test_check_index_names_index(tmp_path: Path) -> None:
 def served(tmp_path: Path) -> Iterator[tuple[LabelServer, Path]]:
     root = tmp_path / "dir"
     make_folder(root, 2)
-    server = make_server(LabelSession(root), port=0)
-    serve_in_thread(server)
-    yield server, root
-    server.shutdown()
-    server.server_close()
+    with serving(root) as server:
+        yield server, root
 
-
-def request(
-    server: LabelServer,
-    method: str,
-    path: str,
-    body: bytes | None = None,
-    headers: dict[str, str] | None = None,
-) -> tuple[int, dict[str, str], bytes]:
-    """A raw request: http.client sends `path` exactly as given (no normalising)."""
-    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
-    try:
-        conn.request(
-            method, path, body=body, headers={"Host": f"127.0.0.1:{server.port}", **(headers or {})}
-        )
-        r = conn.getresponse()
-        return r.status, {k.lower(): v for k, v in r.getheaders()}, r.read()
-    finally:
-        conn.close()
 
 
 def post(server: LabelServer, path: str, obj: object) -> tuple[int, dict]:

@@ -3,7 +3,6 @@ symlinks that lead outside DIR on every route, and what an interrupted save leav
 
 from __future__ import annotations
 
-import http.client
 import json
 import socket
 import threading
@@ -15,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from label_helpers import make_folder
+from label_helpers import make_folder, request, serving
 from offroad.label import LabelServer, LabelSession, make_server, write_atomic
 from offroad.label.server import serve_in_thread
 
@@ -29,33 +28,9 @@ def served(tmp_path: Path) -> Iterator[tuple[LabelServer, Path]]:
     secret = outside / "secret.png"
     cv2.imwrite(str(secret), np.full((120, 160, 3), 200, np.uint8))
     (root / "images" / "x.jpg").symlink_to(secret)  # image 2: a file outside DIR
-    server = make_server(LabelSession(root), port=0)
-    serve_in_thread(server)
-    yield server, root
-    server.shutdown()
-    server.server_close()
+    with serving(root) as server:
+        yield server, root
 
-
-def request(
-    server: LabelServer,
-    method: str,
-    path: str,
-    body: bytes | None = None,
-    headers: dict[str, str] | None = None,
-) -> tuple[int, bytes]:
-    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
-    try:
-        conn.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
-        conn.putheader("Host", f"127.0.0.1:{server.port}")
-        for k, v in (headers or {}).items():
-            conn.putheader(k, v)
-        if body is not None and "Content-Length" not in (headers or {}):
-            conn.putheader("Content-Length", str(len(body)))
-        conn.endheaders(body)
-        r = conn.getresponse()
-        return r.status, r.read()
-    finally:
-        conn.close()
 
 
 def test_hostile_bodies_and_paths_get_a_4xx_naming_the_problem(
@@ -93,7 +68,7 @@ def test_hostile_bodies_and_paths_get_a_4xx_naming_the_problem(
             "body: ",
         ),
     ):
-        got, data = request(server, method, path, body, headers)
+        got, _, data = request(server, method, path, body, headers)
         assert got == status, (method, path[:60], got, data[:200])
         if status != 200:
             message = json.loads(data)["error"]
@@ -115,11 +90,11 @@ def test_an_image_symlinked_outside_dir_is_refused_on_every_route(
         ("POST", "/api/image/2/save"),
     ):
         body = b'{"states": {}}' if method == "POST" else None
-        got, data = request(server, method, path, body, json_type if body else None)
+        got, _, data = request(server, method, path, body, json_type if body else None)
         assert got == 403, (path, got, data[:200])
         assert "leads outside DIR" in json.loads(data)["error"], (path, data)
     assert not (root / "masks").exists()
-    got, _ = request(server, "GET", "/api/image/1/annotated.png")  # the others still are
+    got, _, _ = request(server, "GET", "/api/image/1/annotated.png")  # the others still are
     assert got == 200
 
 
@@ -207,7 +182,7 @@ def test_idle_connections_time_out_and_are_bounded_in_number(tmp_path: Path) -> 
         assert server.open_connections == 4
         threads = threading.active_count()
         # A fifth at once is answered 503 straight away, without a thread.
-        status, data = request(server, "GET", "/api/session")
+        status, _, data = request(server, "GET", "/api/session")
         assert status == 503 and json.loads(data)["error"].startswith("connections: ")
         assert threading.active_count() <= threads
         # The silent ones are let go after the timeout: a 408 for a missing body.
@@ -223,7 +198,7 @@ def test_idle_connections_time_out_and_are_bounded_in_number(tmp_path: Path) -> 
         while server.open_connections and time.monotonic() < deadline:
             time.sleep(0.01)
         assert server.open_connections == 0
-        status, _ = request(server, "GET", "/api/session")
+        status, _, _ = request(server, "GET", "/api/session")
         assert status == 200
     finally:
         for sock in idle:

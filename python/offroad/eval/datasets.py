@@ -156,6 +156,16 @@ class Dataset:
         except ValueError as e:
             raise BadSample(str(e)) from None
 
+    def load_or_skip(self, sample: Sample, skip_bad: bool) -> Frame | Skipped:
+        """`load_checked(sample)`; with `skip_bad`, a bad sample comes back as `Skipped` (its
+        name and why) instead of raising."""
+        try:
+            return self.load_checked(sample)
+        except BadSample as e:
+            if skip_bad:
+                return Skipped(sample.name, str(e))
+            raise
+
     def frames(self) -> Iterator[Frame]:
         for s in self.samples():
             yield self.load(s)

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from offroad.eval.datasets import BadSample, Dataset, Sample, Skipped, open_dataset
+from offroad.eval.datasets import Dataset, Sample, Skipped, open_dataset
 from offroad.eval.records import RunLog, markdown_table
 from offroad.eval.seg import Segmenters, run_checked, skipped_table
 from offroad.files import write_atomic, write_csv, write_json
@@ -164,12 +164,9 @@ def run_image(task: StudyTask, segmenters: Segmenters) -> list[StudyRow] | Skipp
     """The task's image, segmented once (the segmenter from `segmenters`), and each of its
     combinations on it. A bad sample raises `BadSample`, or with `skip_bad` is returned as
     `Skipped`."""
-    try:
-        frame = task.dataset.load_checked(task.sample)
-    except BadSample as e:
-        if task.skip_bad:
-            return Skipped(task.sample.name, str(e))
-        raise
+    frame = task.dataset.load_or_skip(task.sample, task.skip_bad)
+    if isinstance(frame, Skipped):
+        return frame
     seg = segment_frame(segmenters(task.settings.segmenter), frame.image)
     return [
         run_combination(task, seg, frame.image, frame.drivable, model, prompt)

@@ -125,12 +125,9 @@ def run_image(task: Task, segmenters: Segmenters) -> Row | Skipped:
     (`best_of` times); saves the kept mask under `save_masks` when asked. A bad sample raises
     `BadSample`, or with `skip_bad` is returned as `Skipped`."""
     s = task.settings
-    try:
-        frame = task.dataset.load_checked(task.sample)
-    except BadSample as e:
-        if task.skip_bad:
-            return Skipped(task.sample.name, str(e))
-        raise
+    frame = task.dataset.load_or_skip(task.sample, task.skip_bad)
+    if isinstance(frame, Skipped):
+        return frame
     t = time.perf_counter()
     segmentation: Segmentation = segment_frame(segmenters(s.segmenter), frame.image)
     segment_s = time.perf_counter() - t

@@ -84,7 +84,10 @@ def is_loopback(host: str) -> bool:
 
 
 class LabelServer(ThreadingHTTPServer):
-    """A `ThreadingHTTPServer` serving one `LabelSession`; `url` is where the page is."""
+    """A `ThreadingHTTPServer` serving one `LabelSession`, bound to `host`:`port` (0: any free
+    port), not yet serving; `url` is where the page is. A connection silent for `timeout`
+    seconds is closed (a 408 when its body is missing), and beyond `max_connections` at once a
+    connection is answered 503."""
 
     daemon_threads = True
 
@@ -468,17 +471,8 @@ class LabelHandler(BaseHTTPRequestHandler):
         self._dispatch("DELETE")
 
 
-def make_server(
-    session: LabelSession,
-    host: str = DEFAULT_HOST,
-    port: int = DEFAULT_PORT,
-    timeout: float = DEFAULT_TIMEOUT,
-    max_connections: int = DEFAULT_MAX_CONNECTIONS,
-) -> LabelServer:
-    """A server for `session` bound to `host`:`port` (0: any free port), not yet serving; a
-    connection silent for `timeout` seconds is closed (a 408 when its body is missing), and
-    beyond `max_connections` at once a connection is answered 503."""
-    return LabelServer(session, host, port, timeout, max_connections)
+# `make_server(session, host, port, timeout, max_connections)`: the server, as `LabelServer`.
+make_server = LabelServer
 
 
 def serve_in_thread(server: LabelServer) -> threading.Thread:
