@@ -21,13 +21,13 @@ _UMASK = os.umask(0o022)  # read once (os.umask can only read by setting), put b
 os.umask(_UMASK)
 
 
-def check_folder(path: Path, arg: str) -> None:
+def check_folder(path: Path, arg: str, error: type[ValueError] = ValueError) -> None:
     """Whether the folder `path` (named by the argument `arg`) can exist: neither it nor any of
-    its parents is a file. A ValueError naming `arg` otherwise; the folder is not made."""
+    its parents is a file. Else an `error` (a ValueError kind) naming `arg`; nothing is made."""
     for p in (path, *path.parents):
         if p.exists() and not p.is_dir():
             what = "is a file" if p == path else f"cannot be made: {p} is a file"
-            raise ValueError(f"{arg}: {path} {what}, expected a folder")
+            raise error(f"{arg}: {path} {what}, expected a folder")
 
 
 def write_atomic(path: Path, data: bytes | str) -> None:

@@ -3,7 +3,6 @@ segmentation's upper bounds, what a dataset holds, the drivable-area IoU and the
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -154,9 +153,10 @@ def eval_seg(
     folder = out or Path("out/eval-seg") / dataset
     report = _run(
         f"eval seg {dataset}",
-        functools.partial(ev.evaluate, save_masks=save_masks),
+        ev.evaluate,
         settings,
         folder,
+        save_masks=save_masks,
         workers=workers,
         ray=ray,
         fresh=fresh,

@@ -264,10 +264,7 @@ class BagOutputs:
         self.path = Path(path)
         if self.path.exists():
             raise BagError(f"out: {self.path} exists (remove it or choose another folder)")
-        try:
-            check_folder(self.path, "out")
-        except ValueError as e:
-            raise BagError(str(e)) from None
+        check_folder(self.path, "out", BagError)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.types = m.MessageTypes()
         writer = Writer(self.path, version=8, storage_plugin=plugins[storage])

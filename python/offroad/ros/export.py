@@ -45,10 +45,7 @@ def export_frames(bag: Path | str, image_topic: str, out: Path | str, every: int
     """Every `every`-th image of `image_topic` as `out/images/NNNNNN_STAMP.png` (a generic
     dataset without masks yet). An error part-way keeps the images written before it."""
     folder = Path(out) / "images"
-    try:
-        check_folder(Path(out), "out")
-    except ValueError as e:
-        raise BagError(str(e)) from None
+    check_folder(Path(out), "out", BagError)
     n = 0
     with BagInputs(bag, Topics(image_topic)) as inputs:
         try:

@@ -101,9 +101,9 @@ def image_to_rgb(msg: Any) -> np.ndarray:
     if hasattr(msg, "format"):  # CompressedImage
         data = _data(msg)
         try:  # its header and integrity first, as for image files
-            check_image_file(f"a CompressedImage ({msg.format!r})", data.tobytes())
+            check_image_file(f"({msg.format!r})", data.tobytes(), "a CompressedImage")
         except ValueError as e:
-            raise MessageError(str(e).removeprefix("image: ")) from None
+            raise MessageError(str(e)) from None
         raw = cv2.imdecode(data, cv2.IMREAD_COLOR)
         if raw is None:
             raise MessageError(f"a CompressedImage ({msg.format!r}) that does not decode")
