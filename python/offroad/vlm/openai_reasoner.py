@@ -226,7 +226,8 @@ def _capped_client(openai: Any, max_bytes: int, secret: str, deadline: float) ->
             try:
                 length = response.headers.get("content-length", "")
                 encoded = response.headers.get("content-encoding", "identity") != "identity"
-                if length.isdigit() and not encoded and int(length) > max_bytes:
+                declared = length.isascii() and length.isdigit()  # "²" is a digit to isdigit
+                if declared and not encoded and int(length) > max_bytes:
                     raise ReplyTooLarge(max_bytes)
                 chunks, total = [], 0
                 for chunk in response.iter_bytes():
