@@ -202,3 +202,29 @@ pub fn grid_values<'py>(obj: &Bound<'py, PyAny>, arg: &str) -> PyResult<PyReadon
     }
     extract(obj, arg)
 }
+
+/// Costs as a float32 or float64 array of `ndim` dimensions (the shape is the caller's to
+/// check), copied into f32 row by row (float64 values are rounded to the nearest f32; ones too
+/// large for f32 become infinite, which the core refuses naming the cell).
+pub fn costs(obj: &Bound<'_, PyAny>, arg: &str, ndim: usize) -> PyResult<(Vec<usize>, Vec<f32>)> {
+    let expected = if ndim == 1 {
+        "of dtype float32 or float64 and shape (M,)"
+    } else {
+        "of dtype float32 or float64 and shape (height, width)"
+    };
+    let arr = untyped(obj, arg, expected)?;
+    check_ndim(arr, ndim, arg, expected)?;
+    let shape = arr.shape().to_vec();
+    if is::<f32>(arr) {
+        let a: numpy::PyReadonlyArrayDyn<'_, f32> = extract(obj, arg)?;
+        return Ok((shape, a.as_array().iter().copied().collect()));
+    }
+    if is::<f64>(arr) {
+        let a: numpy::PyReadonlyArrayDyn<'_, f64> = extract(obj, arg)?;
+        return Ok((shape, a.as_array().iter().map(|&v| v as f32).collect()));
+    }
+    Err(PyTypeError::new_err(format!(
+        "{arg}: expected an array {expected}, got {}",
+        describe(arr)
+    )))
+}

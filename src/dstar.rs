@@ -2,6 +2,7 @@
 
 use numpy::{IntoPyArray, PyArray2};
 use planner_core::{DStarLite, DStarOptions, OccupancyGrid};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
@@ -96,7 +97,10 @@ impl PyPlan {
 /// new search. 8-connected moves cost `cell_size` straight and `sqrt(2) * cell_size`
 /// diagonally, times `unknown_cost` when entering an UNKNOWN cell (from 1 to
 /// `2**40 / (sqrt(2) * width * height)`, so that path costs neither overflow nor lose free
-/// moves to rounding; ValueError otherwise); OCCUPIED cells cannot be entered; a diagonal move may not pass an OCCUPIED side cell unless
+/// moves to rounding; ValueError otherwise) plus the cell's cost (`costs`, an (H, W) float
+/// array, each cost finite and >= 0, default 0; `set_costs(cells, costs)` changes them and
+/// repairs the search): a cost map's layer, such as obstacles' inflation, so that paths keep
+/// away from what costs; OCCUPIED cells cannot be entered; a diagonal move may not pass an OCCUPIED side cell unless
 /// `allow_corner_cutting`. The heuristic is the Euclidean distance.
 ///
 /// One planner may be shared between threads: its calls run one at a time, a call waiting,
@@ -116,7 +120,7 @@ impl PyDStarLite {
 #[pymethods]
 impl PyDStarLite {
     #[new]
-    #[pyo3(signature = (grid, start, goal, *, unknown_cost=1.0, allow_corner_cutting=false))]
+    #[pyo3(signature = (grid, start, goal, *, unknown_cost=1.0, allow_corner_cutting=false, costs=None))]
     fn new(
         py: Python<'_>,
         grid: &Bound<'_, PyOccupancyGrid>,
@@ -124,6 +128,7 @@ impl PyDStarLite {
         goal: &Bound<'_, PyAny>,
         unknown_cost: f64,
         allow_corner_cutting: bool,
+        costs: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let (start, goal) = (args::cell(start, "start")?, args::cell(goal, "goal")?);
         let options = DStarOptions {
@@ -132,7 +137,25 @@ impl PyDStarLite {
         };
         let g = args::grid(py, grid);
         let g: &OccupancyGrid = &g;
-        let inner = run_detached(py, || DStarLite::new(g, start, goal, options))?;
+        let layer = match costs {
+            None => None,
+            Some(c) => {
+                let (shape, values) = arrays::costs(c, "costs", 2)?;
+                if shape != [g.height(), g.width()] {
+                    return Err(PyValueError::new_err(format!(
+                        "costs: expected an array of the grid's shape ({}, {}), got shape ({}, {})",
+                        g.height(),
+                        g.width(),
+                        shape[0],
+                        shape[1]
+                    )));
+                }
+                Some(values)
+            }
+        };
+        let inner = run_detached(py, || {
+            DStarLite::new_with_costs(g, layer.as_deref(), start, goal, options)
+        })?;
         Ok(PyDStarLite {
             grid: grid.clone().unbind(),
             inner: Mutex::new(inner),
@@ -163,6 +186,33 @@ impl PyDStarLite {
         let g = args::grid(py, grid);
         let g: &OccupancyGrid = &g;
         run_detached(py, || inner.update(g, &cells))
+    }
+
+    /// Sets the cost layer's values of `cells` ((M, 2) integer (ix, iy)) to `costs` ((M,)
+    /// float32 or float64, each finite and >= 0: extra cost per metre of entering the cell) and
+    /// repairs the search; returns how many changed. All or nothing.
+    fn set_costs(
+        &self,
+        py: Python<'_>,
+        cells: &Bound<'_, PyAny>,
+        costs: &Bound<'_, PyAny>,
+    ) -> PyResult<usize> {
+        let cells = arrays::cells(cells, "cells")?;
+        let (_, costs) = arrays::costs(costs, "costs", 1)?;
+        let mut inner = self.lock(py);
+        let inner = &mut *inner;
+        run_detached(py, || inner.set_costs(&cells, &costs))
+    }
+
+    /// The cost layer's value at `cell` (ix, iy).
+    fn cost_at(&self, py: Python<'_>, cell: &Bound<'_, PyAny>) -> PyResult<f32> {
+        let cell = args::cell(cell, "cell")?;
+        self.lock(py).cost_at(cell).ok_or_else(|| {
+            PyValueError::new_err(format!(
+                "cell: expected a cell (ix, iy) inside the grid, got ({}, {})",
+                cell[0], cell[1]
+            ))
+        })
     }
 
     /// Moves the robot to `cell` (ix, iy), inside the grid and not occupied for the planner.

@@ -18,9 +18,10 @@ def step_cost(
     cell_size: float,
     unknown_cost: float,
     allow_corner_cutting: bool,
+    costs: np.ndarray | None = None,
 ) -> float:
     """The cost of the move a -> b (cells (ix, iy), one king move apart), inf if not allowed.
-    `values` is indexed [iy, ix]."""
+    `values` (and the cost layer `costs`, float32, if given) are indexed [iy, ix]."""
     (x0, y0), (x1, y1) = a, b
     h, w = values.shape
     dx, dy = x1 - x0, y1 - y0
@@ -37,7 +38,8 @@ def step_cost(
     ):
         return math.inf
     length = math.sqrt(2.0) if diagonal else 1.0
-    return length * cell_size * (unknown_cost if values[y1, x1] == UNKNOWN else 1.0)
+    extra = 0.0 if costs is None else float(costs[y1, x1])
+    return length * cell_size * ((unknown_cost if values[y1, x1] == UNKNOWN else 1.0) + extra)
 
 
 def shortest_cost(
@@ -47,6 +49,7 @@ def shortest_cost(
     cell_size: float = 1.0,
     unknown_cost: float = 1.0,
     allow_corner_cutting: bool = False,
+    costs: np.ndarray | None = None,
 ) -> float | None:
     """The least cost from `start` to `goal`, or None when no path exists."""
     h, w = values.shape
@@ -66,7 +69,9 @@ def shortest_cost(
                 nxt = (x + dx, y + dy)
                 if (dx, dy) == (0, 0) or not (0 <= nxt[0] < w and 0 <= nxt[1] < h):
                     continue
-                c = step_cost(values, cell, nxt, cell_size, unknown_cost, allow_corner_cutting)
+                c = step_cost(
+                    values, cell, nxt, cell_size, unknown_cost, allow_corner_cutting, costs
+                )
                 if d + c < dist.get(nxt, math.inf):
                     dist[nxt] = d + c
                     heapq.heappush(heap, (d + c, nxt))
@@ -79,6 +84,7 @@ def path_cost(
     cell_size: float = 1.0,
     unknown_cost: float = 1.0,
     allow_corner_cutting: bool = False,
+    costs: np.ndarray | None = None,
 ) -> float:
     """The cost of a path of cells (K, 2); AssertionError unless every step is one legal move
     (onto the grid, not into an occupied cell, no corner cut unless allowed)."""
@@ -86,7 +92,9 @@ def path_cost(
     total = 0.0
     for a, b in zip(cells[:-1].tolist(), cells[1:].tolist(), strict=True):
         assert max(abs(b[0] - a[0]), abs(b[1] - a[1])) == 1, f"{a} -> {b} is not one move"
-        c = step_cost(values, tuple(a), tuple(b), cell_size, unknown_cost, allow_corner_cutting)
+        c = step_cost(
+            values, tuple(a), tuple(b), cell_size, unknown_cost, allow_corner_cutting, costs
+        )
         assert math.isfinite(c), f"{a} -> {b} enters an occupied cell or cuts a corner"
         total += c
     return total

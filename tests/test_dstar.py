@@ -39,10 +39,11 @@ def grid_of(rows: list[str], cell_size: float = 1.0) -> OccupancyGrid:
     return OccupancyGrid.from_array(cells, cell_size)
 
 
-def check(planner: DStarLite, plan: Plan) -> None:
-    """`plan` is optimal on the planner's grid and a legal path from its start to its goal."""
+def check(planner: DStarLite, plan: Plan, costs: np.ndarray | None = None) -> None:
+    """`plan` is optimal on the planner's grid (and cost layer `costs`) and a legal path from
+    its start to its goal."""
     values = planner.grid.to_array()
-    opts = (planner.grid.cell_size, planner.unknown_cost, planner.allow_corner_cutting)
+    opts = (planner.grid.cell_size, planner.unknown_cost, planner.allow_corner_cutting, costs)
     want = shortest_cost(values, planner.start, planner.goal, *opts)
     assert want is not None
     assert plan.cost == pytest.approx(want, rel=1e-9, abs=1e-12)
@@ -76,6 +77,11 @@ def scenarios(draw: st.DrawFn) -> tuple:
             ),
         ),
         st.tuples(st.just("move"), cell),
+        st.tuples(
+            st.just("costs"),
+            st.lists(cell, min_size=1, max_size=20),
+            st.sampled_from([0.0, 0.25, 1.0, 3.5]),
+        ),
     )
     return (
         values,
@@ -85,19 +91,35 @@ def scenarios(draw: st.DrawFn) -> tuple:
         draw(st.lists(op, max_size=8)),
         draw(st.sampled_from([1.0, 1.5, 3.0])),
         draw(st.booleans()),
+        draw(st.booleans()),
     )
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenarios())
 def test_every_plan_equals_a_fresh_dijkstra(case: tuple) -> None:
-    values, cell_size, start, goal, ops, unknown_cost, corner = case
+    values, cell_size, start, goal, ops, unknown_cost, corner, layered = case
     values[start[1], start[0]] = values[goal[1], goal[0]] = FREE
     grid = OccupancyGrid.from_array(values, cell_size)
-    planner = DStarLite(grid, start, goal, unknown_cost=unknown_cost, allow_corner_cutting=corner)
+    # With a cost layer from the start (a third of the cells dearer), or none (all zero).
+    costs = np.zeros(values.shape, np.float32)
+    if layered:
+        costs[::3] = 0.75
+    planner = DStarLite(
+        grid,
+        start,
+        goal,
+        unknown_cost=unknown_cost,
+        allow_corner_cutting=corner,
+        costs=costs if layered else None,
+    )
     for op in [None, *ops]:
         if op is None:
             pass
+        elif op[0] == "costs":
+            cells = np.array(op[1])
+            planner.set_costs(cells, np.full(len(cells), op[2], np.float32))
+            costs[cells[:, 1], cells[:, 0]] = op[2]
         elif op[0] == "set":
             changed = grid.set_cells(np.array(op[1]), op[2])
             assert planner.update(changed) <= len(changed)
@@ -111,7 +133,7 @@ def test_every_plan_equals_a_fresh_dijkstra(case: tuple) -> None:
         else:
             planner.move_start(op[1])
         values = grid.to_array()
-        want = shortest_cost(values, planner.start, goal, cell_size, unknown_cost, corner)
+        want = shortest_cost(values, planner.start, goal, cell_size, unknown_cost, corner, costs)
         if want is None:
             with pytest.raises(NoPathError) as info:
                 planner.plan()
@@ -123,7 +145,7 @@ def test_every_plan_equals_a_fresh_dijkstra(case: tuple) -> None:
                 reason = "unreachable"
             assert info.value.reason == reason
         else:
-            check(planner, planner.plan())
+            check(planner, planner.plan(), costs)
 
 
 # --- examples ---------------------------------------------------------------------------------
@@ -458,3 +480,40 @@ def test_cli_bench_movingai(tmp_path: Path) -> None:
     assert result.exit_code == 1 and "missed: m.map (0, 0) -> (2, 1)" in result.output
     result = CliRunner().invoke(app, ["bench", "movingai", "--data", str(tmp_path / "none")])
     assert result.exit_code == 2 and "no MovingAI .map files" in result.output
+
+
+def test_costs_keep_paths_away_and_bad_costs_name_the_argument() -> None:
+    # A 9-cell corridor whose cells cost more toward its walls: the path keeps to the middle.
+    grid = grid_of(["." * 30] * 9)
+    costs = np.array([[abs(y - 4) / 4.0] * 30 for y in range(9)], np.float32)
+    planner = DStarLite(grid, (0, 1), (29, 1), costs=costs)
+    plan = planner.plan()
+    assert (plan.cells[:, 1] == 4).sum() > 20
+    check(planner, plan, costs)
+    assert planner.cost_at((3, 0)) == 1.0
+    middle = np.array([(x, 4) for x in range(30)])
+    assert planner.set_costs(middle, np.full(30, 5.0)) == 30  # float64 is taken too
+    costs[4] = 5.0
+    check(planner, planner.plan(), costs)
+    for bad, exc, match in [
+        (np.full((9, 29), 0.0, np.float32), ValueError, "costs: expected an array of the grid"),
+        (np.full((9, 30), -1.0, np.float32), ValueError, "costs: expected costs from 0"),
+        (np.full((9, 30), np.nan, np.float32), ValueError, "costs: expected costs from 0"),
+        (np.full((9, 30), 1, np.int64), TypeError, "costs: expected an array of dtype float"),
+        ([[0.0] * 30] * 9, TypeError, "costs: expected a numpy array"),
+    ]:
+        with pytest.raises(exc, match=match):
+            DStarLite(grid, (0, 1), (29, 1), costs=bad)
+    before = planner.plan().cells
+    for cells, values, exc in [
+        (np.array([(1, 1), (99, 1)]), np.ones(2), ValueError),
+        (np.array([(1, 1), (2, 1)]), np.array([1.0, np.inf]), ValueError),
+        (np.array([(1, 1)]), np.ones(2), ValueError),
+        (np.array([(1, 1)]), np.ones((1, 1)), ValueError),
+    ]:
+        with pytest.raises(exc, match="^(costs|cells)"):
+            planner.set_costs(cells, values)
+        assert planner.cost_at((1, 1)) == pytest.approx(0.75)
+    assert np.array_equal(planner.plan().cells, before)
+    with pytest.raises(ValueError, match="^cell"):
+        planner.cost_at((30, 0))

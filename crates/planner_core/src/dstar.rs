@@ -5,7 +5,10 @@
 //! **Graph.** Every grid cell is a vertex with up to 8 moves: straight moves cost `cell_size`,
 //! diagonal moves `sqrt(2) * cell_size`, times the *entry multiplier* of the cell entered: 1 for a
 //! [`FREE`](crate::FREE) cell, `unknown_cost` (>= 1, default 1: the optimistic assumption) for an
-//! [`UNKNOWN`] one. [`OCCUPIED`] cells cannot be entered nor left. A diagonal move is allowed only
+//! [`UNKNOWN`] one, plus the cell's *cost* (>= 0, default 0; [`DStarLite::new_with_costs`],
+//! [`DStarLite::set_costs`]), a cost map's layer such as ROS costmaps' inflation: cells near
+//! obstacles cost more to cross, so paths keep to the middle of open ground. [`OCCUPIED`] cells
+//! cannot be entered nor left. A diagonal move is allowed only
 //! where both cells beside it (the two sharing an edge with both ends) are not occupied, unless
 //! `allow_corner_cutting`. This is the MovingAI benchmark's rule, so with cell size 1 the costs are
 //! its optimal lengths.
@@ -31,8 +34,9 @@
 //! path's moves, checked against `rhs(start)`.
 //!
 //! **Memory.** Flat arrays over the grid padded by one occupied cell on every side (so
-//! neighbours need no bounds checks): a class byte, a byte of allowed moves, `g` and `rhs`
-//! (f64), and the queue's position index (u32), 30 bytes a cell, allocated once; a search
+//! neighbours need no bounds checks): a class byte, a byte of allowed moves, the cost (f32) and
+//! the entry multiplier (f64), `g` and `rhs` (f64), and the queue's position index (u32), 42
+//! bytes a cell, allocated once; a search
 //! allocates nothing per expanded cell (the queue's storage grows, amortised, and is kept). The
 //! queue is a 4-ary heap indexed by cell, with decrease/increase-key and removal.
 
@@ -123,6 +127,29 @@ fn class_of(value: u8) -> u8 {
     }
 }
 
+/// The entry multiplier of a cell class, before its cost.
+fn class_mult(class: u8, options: &DStarOptions) -> f64 {
+    match class {
+        CLASS_FREE => 1.0,
+        CLASS_UNKNOWN => options.unknown_cost,
+        _ => f64::INFINITY,
+    }
+}
+
+/// A cell's cost must be finite and >= 0, and keep the multiplier of the cell within `most`
+/// whichever class it has now or later (the largest class multiplier is `unknown_cost`).
+fn check_cost(c: f32, options: &DStarOptions, most: f64, cell: [i64; 2]) -> Result<()> {
+    let base = options.unknown_cost;
+    if c.is_finite() && c >= 0.0 && base + c as f64 <= most {
+        return Ok(());
+    }
+    Err(Error::invalid(
+        "costs",
+        format!("costs from 0 to {:.6e} (the largest multiplier less unknown_cost)", most - base),
+        format!("{c} at cell ({}, {})", cell[0], cell[1]),
+    ))
+}
+
 /// Move directions: E, N, W, S, then NE, NW, SW, SE. Diagonal `4 + k` passes beside straight
 /// directions `k` and `(k + 1) % 4`.
 const DX: [i64; 8] = [1, 0, -1, 0, 1, -1, -1, 1];
@@ -165,8 +192,13 @@ pub struct DStarLite {
     queue: Queue,
     /// Padded-index offset of each direction.
     offsets: [isize; 8],
-    /// `enter[class][diagonal]`: cost of a straight (0) or diagonal (1) move into a cell.
-    enter: [[f64; 2]; 3],
+    /// Length of a straight (0) and a diagonal (1) move, metres.
+    step: [f64; 2],
+    /// Per padded cell: the cost layer (0 where none was given).
+    cost: Vec<f32>,
+    /// Per padded cell: the entry multiplier, its class's (1, `unknown_cost`, or infinity when
+    /// blocked) plus its cost; a move into the cell costs `step * mult`.
+    mult: Vec<f64>,
     start: usize,
     goal: usize,
     /// The start when `km` was last brought up to date.
@@ -207,6 +239,19 @@ impl DStarLite {
         goal: [i64; 2],
         options: DStarOptions,
     ) -> Result<Self> {
+        Self::new_with_costs(grid, None, start, goal, options)
+    }
+
+    /// [`new`](Self::new) with a cost layer: `costs` holds one cost per cell, row by row
+    /// (`iy * width + ix`), each finite and >= 0, at most [`max_unknown_cost`] less the
+    /// multiplier of the cell's class (see the module notes).
+    pub fn new_with_costs(
+        grid: &OccupancyGrid,
+        costs: Option<&[f32]>,
+        start: [i64; 2],
+        goal: [i64; 2],
+        options: DStarOptions,
+    ) -> Result<Self> {
         let (width, height) = (grid.width(), grid.height());
         let most = max_unknown_cost(width * height);
         if !(options.unknown_cost >= 1.0 && options.unknown_cost <= most) {
@@ -231,8 +276,29 @@ impl DStarLite {
         }
         let s = grid.cell_size();
         let d = std::f64::consts::SQRT_2 * s;
-        let u = options.unknown_cost;
         let p = pw as isize;
+        let mut cost = vec![0.0f32; n];
+        if let Some(costs) = costs {
+            if costs.len() != width * height {
+                return Err(Error::invalid(
+                    "costs",
+                    format!("one cost per cell of the {width} x {height} grid"),
+                    format!("{} costs", costs.len()),
+                ));
+            }
+            for (iy, row) in costs.chunks_exact(width).enumerate() {
+                for (ix, &c) in row.iter().enumerate() {
+                    let q = (iy + 1) * pw + ix + 1;
+                    check_cost(c, &options, most, [ix as i64, iy as i64])?;
+                    cost[q] = c;
+                }
+            }
+        }
+        let mult = class
+            .iter()
+            .zip(&cost)
+            .map(|(&k, &c)| class_mult(k, &options) + c as f64)
+            .collect();
         let mut planner = DStarLite {
             width,
             height,
@@ -244,7 +310,9 @@ impl DStarLite {
             node: vec![UNSEEN; n],
             queue: Queue::new(n),
             offsets: [1, p, -1, -p, p + 1, p - 1, -p - 1, -p + 1],
-            enter: [[s, d], [s * u, d * u], [f64::INFINITY; 2]],
+            step: [s, d],
+            cost,
+            mult,
             start: 0,
             goal: 0,
             last: 0,
@@ -345,20 +413,73 @@ impl DStarLite {
             }
             self.class[p] = new;
             changed += 1;
-            // The moves whose cost or legality changed all start at p or a neighbour.
+            self.mult[p] = class_mult(new, &self.options) + self.cost[p] as f64;
+            self.repair(p, ix, iy, true);
+        }
+        Ok(changed)
+    }
+
+    /// Sets the costs of `cells` (cells (ix, iy) inside the grid; `costs[k]` for `cells[k]`,
+    /// each finite and >= 0 and at most [`max_unknown_cost`] less the multiplier of the cell's
+    /// class) and repairs the search for those that changed, whose number it returns. Like
+    /// [`update`](Self::update), all or nothing: a bad cell or cost changes nothing.
+    pub fn set_costs(&mut self, cells: &[[i64; 2]], costs: &[f32]) -> Result<usize> {
+        if costs.len() != cells.len() {
+            return Err(Error::invalid(
+                "costs",
+                format!("one cost per cell ({} cells)", cells.len()),
+                format!("{} costs", costs.len()),
+            ));
+        }
+        let most = max_unknown_cost(self.width * self.height);
+        for (k, (&[ix, iy], &c)) in cells.iter().zip(costs).enumerate() {
+            if cell_index(ix, iy, self.width, self.height).is_none() {
+                return Err(Error::invalid(
+                    "cells",
+                    format!("cells inside the {} x {} grid", self.width, self.height),
+                    format!("({ix}, {iy}) at row {k}"),
+                ));
+            }
+            check_cost(c, &self.options, most, [ix, iy])?;
+        }
+        self.sync_start();
+        let mut changed = 0;
+        for (&[ix, iy], &c) in cells.iter().zip(costs) {
+            let p = self.padded(ix, iy);
+            if self.cost[p] == c {
+                continue;
+            }
+            self.cost[p] = c;
+            self.mult[p] = class_mult(self.class[p], &self.options) + c as f64;
+            changed += 1;
+            self.repair(p, ix, iy, false);
+        }
+        Ok(changed)
+    }
+
+    /// The cost layer's value at `cell` (ix, iy), or None outside the grid.
+    pub fn cost_at(&self, cell: [i64; 2]) -> Option<f32> {
+        let [ix, iy] = cell;
+        cell_index(ix, iy, self.width, self.height).map(|_| self.cost[self.padded(ix, iy)])
+    }
+
+    /// After padded cell `p` (cell (ix, iy)) changed class (`moves_changed`) or cost: the moves
+    /// and `rhs` of the cell and its neighbours. The moves whose cost or legality changed all
+    /// start at p or a neighbour (a cost changes only the moves into p).
+    fn repair(&mut self, p: usize, ix: i64, iy: i64, moves_changed: bool) {
+        if moves_changed {
             self.moves[p] = self.allowed_moves(p);
             for d in 0..8 {
                 let q = p.wrapping_add_signed(self.offsets[d]);
                 self.moves[q] = self.allowed_moves(q);
             }
-            let (px, py) = (ix + 1, iy + 1);
-            self.refresh(p, px, py);
-            for d in 0..8 {
-                let q = p.wrapping_add_signed(self.offsets[d]);
-                self.refresh(q, px + DX[d], py + DY[d]);
-            }
         }
-        Ok(changed)
+        let (px, py) = (ix + 1, iy + 1);
+        self.refresh(p, px, py);
+        for d in 0..8 {
+            let q = p.wrapping_add_signed(self.offsets[d]);
+            self.refresh(q, px + DX[d], py + DY[d]);
+        }
     }
 
     /// Repairs (or, the first time, computes) the search and returns the path from the start to
@@ -522,7 +643,7 @@ impl DStarLite {
         }
         for d in 0..8 {
             let v = s.wrapping_add_signed(self.offsets[d]);
-            let x = self.enter[self.class[v] as usize][d / 4] + self.node[v].g;
+            let x = self.step[d / 4] * self.mult[v] + self.node[v].g;
             if (moves >> d) & 1 != 0 && x < best {
                 best = x;
             }
@@ -633,7 +754,8 @@ impl DStarLite {
     /// still queued, for the caller to remove.
     #[inline(always)]
     fn lower(&mut self, u: usize, ux: i64, uy: i64, gu: f64) -> bool {
-        let enter = self.enter[self.class[u] as usize];
+        let m = self.mult[u];
+        let enter = [self.step[0] * m, self.step[1] * m];
         if enter[0].is_infinite() {
             return true; // an occupied goal: nothing can move into it
         }
@@ -682,8 +804,8 @@ impl DStarLite {
     /// again.
     #[inline(always)]
     fn raise(&mut self, u: usize, ux: i64, uy: i64, g_old: f64) {
-        let enter = self.enter[self.class[u] as usize];
-        let via = [enter[0] + g_old, enter[1] + g_old];
+        let m = self.mult[u];
+        let via = [self.step[0] * m + g_old, self.step[1] * m + g_old];
         if via[0].is_infinite() {
             return; // no predecessor's rhs can have come through u
         }
@@ -717,7 +839,7 @@ impl DStarLite {
                     continue;
                 }
                 let v = s.wrapping_add_signed(self.offsets[d]);
-                let c = self.enter[self.class[v] as usize][d / 4];
+                let c = self.step[d / 4] * self.mult[v];
                 let x = c + self.node[v].g;
                 if x < best {
                     (best, step, next) = (x, c, v);
@@ -755,6 +877,26 @@ mod tests {
     /// written independently of the planner: `None` when the goal is unreachable.
     fn dijkstra(
         grid: &OccupancyGrid,
+        start: [i64; 2],
+        goal: [i64; 2],
+        opt: DStarOptions,
+    ) -> Option<f64> {
+        dijkstra_costs(grid, &[], start, goal, opt)
+    }
+
+    /// The cost layer's value at (x, y) (`costs` row by row; empty: all 0).
+    fn cost_of(grid: &OccupancyGrid, costs: &[f32], x: i64, y: i64) -> f64 {
+        if costs.is_empty() {
+            0.0
+        } else {
+            costs[(y * grid.width() as i64 + x) as usize] as f64
+        }
+    }
+
+    /// `dijkstra` with a cost layer added to each cell's entry multiplier.
+    fn dijkstra_costs(
+        grid: &OccupancyGrid,
+        costs: &[f32],
         start: [i64; 2],
         goal: [i64; 2],
         opt: DStarOptions,
@@ -808,7 +950,7 @@ mod tests {
                         opt.unknown_cost
                     } else {
                         1.0
-                    };
+                    } + cost_of(grid, costs, nx, ny);
                     let j = (ny * w + nx) as usize;
                     if d + len * mult < dist[j] {
                         dist[j] = d + len * mult;
@@ -823,6 +965,17 @@ mod tests {
     /// Checks that `plan` is a legal path on `grid` from `start` to `goal` costing `plan.cost`.
     fn check_path(
         grid: &OccupancyGrid,
+        plan: &Plan,
+        start: [i64; 2],
+        goal: [i64; 2],
+        opt: DStarOptions,
+    ) -> std::result::Result<(), String> {
+        check_path_costs(grid, &[], plan, start, goal, opt)
+    }
+
+    fn check_path_costs(
+        grid: &OccupancyGrid,
+        costs: &[f32],
         plan: &Plan,
         start: [i64; 2],
         goal: [i64; 2],
@@ -855,7 +1008,7 @@ mod tests {
                 opt.unknown_cost
             } else {
                 1.0
-            };
+            } + cost_of(grid, costs, x1, y1);
             cost += if diagonal { 2f64.sqrt() } else { 1.0 } * grid.cell_size() * mult;
         }
         if (cost - plan.cost).abs() > 1e-9 * cost.max(1.0) {
@@ -1184,6 +1337,66 @@ mod tests {
     }
 
     #[test]
+    fn costs_keep_the_path_away_from_costly_cells() {
+        // A 9-cell wide corridor; cells nearer its walls cost more: the path keeps to the middle
+        // although every straight line is as short.
+        let (w, h) = (30usize, 9usize);
+        let g = OccupancyGrid::from_values(&vec![FREE; w * h], w, h, 1.0, [0.0, 0.0], UpdateRule::Latest)
+            .unwrap();
+        let costs: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let y = (i / w) as i64;
+                (4 - (y - 4).abs()) as f32 * -0.25 + 1.0
+            })
+            .collect();
+        let o = DStarOptions::default();
+        let mut p = DStarLite::new_with_costs(&g, Some(&costs), [0, 1], [29, 1], o).unwrap();
+        let plan = p.plan().unwrap();
+        assert!(plan.cells.iter().filter(|c| c[1] == 4).count() > 20, "{:?}", plan.cells);
+        check_path_costs(&g, &costs, &plan, [0, 1], [29, 1], o).unwrap();
+        let want = dijkstra_costs(&g, &costs, [0, 1], [29, 1], o).unwrap();
+        assert!((plan.cost - want).abs() < 1e-9);
+        // Costs set later repair the search: the middle row made dear, the path leaves it.
+        let middle: Vec<[i64; 2]> = (0..w as i64).map(|x| [x, 4]).collect();
+        assert_eq!(p.set_costs(&middle, &vec![5.0; w]).unwrap(), w);
+        assert_eq!(p.set_costs(&middle, &vec![5.0; w]).unwrap(), 0);
+        assert_eq!(p.cost_at([3, 4]), Some(5.0));
+        let again = p.plan().unwrap();
+        assert!(again.cells.iter().all(|c| c[1] != 4 || c[0] == 0 || c[0] == 29));
+        let mut now = costs.clone();
+        for c in &middle {
+            now[c[1] as usize * w + c[0] as usize] = 5.0;
+        }
+        let want = dijkstra_costs(&g, &now, [0, 1], [29, 1], o).unwrap();
+        assert!((again.cost - want).abs() < 1e-9, "{} vs {want}", again.cost);
+    }
+
+    #[test]
+    fn bad_costs_are_refused_and_change_nothing() {
+        let g = grid_from(&["....", "....", "...."]);
+        let o = DStarOptions::default();
+        for bad in [f32::NAN, -0.5, f32::INFINITY, 1e13] {
+            let costs = vec![bad; 12];
+            let e = DStarLite::new_with_costs(&g, Some(&costs), [0, 0], [3, 2], o).unwrap_err();
+            assert!(e.to_string().starts_with("costs: expected"), "{e}");
+        }
+        let e = DStarLite::new_with_costs(&g, Some(&[0.0; 5]), [0, 0], [3, 2], o).unwrap_err();
+        assert!(e.to_string().contains("one cost per cell"), "{e}");
+        let mut p = DStarLite::new(&g, [0, 0], [3, 2], o).unwrap();
+        let before = p.plan().unwrap();
+        for (cells, costs) in [
+            (vec![[1, 1], [9, 9]], vec![1.0, 1.0]),
+            (vec![[1, 1], [2, 1]], vec![1.0, f32::NAN]),
+            (vec![[1, 1]], vec![1.0, 2.0]),
+        ] {
+            assert!(p.set_costs(&cells, &costs).is_err());
+            assert_eq!(p.cost_at([1, 1]), Some(0.0));
+        }
+        assert_eq!(p.cost_at([9, 9]), None);
+        assert_eq!(p.plan().unwrap().cells, before.cells);
+    }
+
+    #[test]
     fn repairs_reuse_the_search() {
         let mut g = random_grid(200, 0x9E37_79B9_7F4A_7C15);
         let o = DStarOptions::default();
@@ -1222,6 +1435,8 @@ mod tests {
     enum Op {
         /// Set these cells (fractions of the grid in 1/1000) to this value.
         Set(Vec<(u16, u16)>, u8),
+        /// Set the costs of these cells (fractions of the grid) to these eighths.
+        Cost(Vec<(u16, u16)>, u8),
         /// Move the start to this cell (fractions of the grid in 1/1000).
         Move(u16, u16),
     }
@@ -1231,6 +1446,7 @@ mod tests {
         let value = prop_oneof![Just(OCCUPIED), Just(FREE), Just(UNKNOWN)];
         prop_oneof![
             4 => (prop::collection::vec(frac(), 1..12), value).prop_map(|(c, v)| Op::Set(c, v)),
+            2 => (prop::collection::vec(frac(), 1..40), 0u8..40).prop_map(|(c, v)| Op::Cost(c, v)),
             1 => frac().prop_map(|(x, y)| Op::Move(x, y)),
         ]
     }
@@ -1242,6 +1458,9 @@ mod tests {
             for s in 0..self.node.len() {
                 if self.moves[s] != self.allowed_moves(s) {
                     return Err(format!("moves of {:?} are stale", self.cell(s)));
+                }
+                if self.mult[s] != class_mult(self.class[s], &self.options) + self.cost[s] as f64 {
+                    return Err(format!("multiplier of {:?} is stale", self.cell(s)));
                 }
                 let n = self.node[s];
                 let want = if s == self.goal {
@@ -1286,6 +1505,7 @@ mod tests {
             unknown_cost in prop_oneof![Just(1.0f64), Just(1.5), Just(4.0)],
             allow_corner_cutting in any::<bool>(),
             cell_size in prop_oneof![Just(1.0f64), Just(0.2)],
+            with_costs in any::<bool>(),
         ) {
             let opt = DStarOptions { unknown_cost, allow_corner_cutting };
             let start = [scaled(ends.0.0, w), scaled(ends.0.1, h)];
@@ -1294,11 +1514,28 @@ mod tests {
                 OccupancyGrid::from_values(&cells, w, h, cell_size, [0.0, 0.0], UpdateRule::Latest)
                     .unwrap();
             grid.set_cells(&[start, goal], FREE).unwrap();
-            let mut p = DStarLite::new(&grid, start, goal, opt).unwrap();
+            // A cost layer from the start: some cells cost 0.5 a metre more.
+            let mut costs: Vec<f32> =
+                (0..w * h).map(|i| if (i * 7 + w) % 5 == 0 { 0.5 } else { 0.0 }).collect();
+            if !with_costs {
+                costs.fill(0.0);
+            }
+            let mut p = DStarLite::new_with_costs(&grid, Some(&costs), start, goal, opt).unwrap();
             let mut robot = start;
             for op in std::iter::once(None).chain(ops.iter().map(Some)) {
                 match op {
                     None => {}
+                    Some(Op::Cost(cells, eighths)) => {
+                        let cells: Vec<[i64; 2]> =
+                            cells.iter().map(|&(x, y)| [scaled(x, w), scaled(y, h)]).collect();
+                        let c = *eighths as f32 / 8.0;
+                        let values = vec![c; cells.len()];
+                        p.set_costs(&cells, &values).unwrap();
+                        for &[x, y] in &cells {
+                            costs[(y as usize) * w + x as usize] = c;
+                        }
+                        p.invariants().map_err(TestCaseError::fail)?;
+                    }
                     Some(Op::Set(cells, v)) => {
                         let cells: Vec<[i64; 2]> =
                             cells.iter().map(|&(x, y)| [scaled(x, w), scaled(y, h)]).collect();
@@ -1318,14 +1555,14 @@ mod tests {
                     }
                 }
                 prop_assert_eq!(p.start(), robot);
-                let want = dijkstra(&grid, robot, goal, opt);
+                let want = dijkstra_costs(&grid, &costs, robot, goal, opt);
                 let got = p.plan();
                 p.invariants().map_err(TestCaseError::fail)?;
                 match (got, want) {
                     (Ok(plan), Some(cost)) => {
                         prop_assert!((plan.cost - cost).abs() <= 1e-9 * cost.max(1.0),
                             "D* Lite {} vs Dijkstra {}", plan.cost, cost);
-                        if let Err(e) = check_path(&grid, &plan, robot, goal, opt) {
+                        if let Err(e) = check_path_costs(&grid, &costs, &plan, robot, goal, opt) {
                             return Err(TestCaseError::fail(e));
                         }
                     }
