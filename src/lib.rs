@@ -10,6 +10,7 @@ mod errors;
 mod grid;
 mod hybrid;
 mod lock;
+mod segment;
 
 #[pymodule]
 fn _planner(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -29,6 +30,7 @@ fn _planner(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<hybrid::PyLocalPlan>()?;
     m.add_class::<hybrid::PyLocalStats>()?;
     m.add_function(wrap_pyfunction!(hybrid::cluttered_window, m)?)?;
+    m.add_function(wrap_pyfunction!(segment::felzenszwalb, m)?)?;
     m.add("PlannerError", m.py().get_type::<errors::PlannerError>())?;
     m.add("NoPathError", m.py().get_type::<errors::NoPathError>())?;
     Ok(())

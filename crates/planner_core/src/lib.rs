@@ -7,6 +7,8 @@
 //! - [`hybrid_astar`]: the Hybrid A* local planner (kinematically feasible trajectories for the
 //!   [`vehicle`], collision-checked by [`footprint`]); its options' defaults are the one source
 //!   the Python bindings read theirs from, as are [`VehicleParams`]'s.
+//! - [`felzenszwalb`](mod@felzenszwalb): graph-based image segmentation, the classical
+//!   segmenter's inner loop (perception's one per-pixel loop numpy cannot vectorise).
 //!
 //! Conventions (shared with the Python package): metres, map frame x east / y north; cell
 //! `ix = floor((x - origin_x) / cell_size)`, `iy = floor((y - origin_y) / cell_size)`, stored
@@ -16,6 +18,7 @@
 pub mod curves;
 pub mod dstar;
 pub mod error;
+pub mod felzenszwalb;
 pub mod footprint;
 pub mod grid;
 pub mod hybrid_astar;
@@ -25,6 +28,7 @@ pub mod voxelize;
 
 pub use dstar::{DStarLite, DStarOptions, Plan, SearchStats};
 pub use error::{Error, NoPathReason, Result};
+pub use felzenszwalb::felzenszwalb;
 pub use grid::{OccupancyGrid, UpdateRule, FREE, OCCUPIED, UNKNOWN};
 pub use hybrid_astar::{HybridAStar, HybridOptions, LocalPlan, LocalStats};
 pub use vehicle::VehicleParams;

@@ -1,7 +1,7 @@
 """The classical point-prompt segmenter (the default; no weights): graph-based segmentation
-(Felzenszwalb and Huttenlocher 2004, scikit-image's implementation) of a small copy of the
-image in CIE Lab, refined in three steps, and for each prompt the segment under it, brought back
-to the image's size.
+(Felzenszwalb and Huttenlocher 2004, scikit-image's rule, run by the Rust core:
+`offroad._planner.felzenszwalb`) of a small copy of the image in CIE Lab, refined in three
+steps, and for each prompt the segment under it, brought back to the image's size.
 
 1. Two levels of the same graph segmentation on the same smoothed copy `work_width` pixels wide
    (160 by default): coarse segments (`scale`) that follow large structures (trail, grass, sky,
@@ -27,8 +27,8 @@ import heapq
 import cv2
 import numpy as np
 import scipy.ndimage as ndi
-from skimage.segmentation import felzenszwalb
 
+from offroad._planner import felzenszwalb
 from offroad.perception.segmenters import check_image, check_points
 
 _VAR_FLOOR = 4.0  # smallest variance (Lab units^2) a segment's colour model may have
@@ -137,14 +137,10 @@ class ClassicalSegmenter:
         wh, ww = lab.shape[:2]
         # The same smoothing felzenszwalb(sigma=...) applies, done once for both levels.
         smooth = ndi.gaussian_filter(lab, sigma=[self.sigma, self.sigma, 0])
-        seg = felzenszwalb(
-            smooth, scale=self.scale, sigma=0, min_size=self.min_size, channel_axis=2
-        )
+        seg = felzenszwalb(smooth, self.scale, self.min_size)
         self.encoder_passes += 1
         if self.fine_scale is not None:
-            fine = felzenszwalb(
-                smooth, scale=self.fine_scale, sigma=0, min_size=self.fine_min_size, channel_axis=2
-            )
+            fine = felzenszwalb(smooth, self.fine_scale, self.fine_min_size)
             seeds = None
             if prompts is not None:
                 # The small pixel each prompt's full-size pixel is upsampled from.
