@@ -527,15 +527,16 @@ def new_tracker(propagator: Propagator, **changes: float) -> DrivableTracker:
     return DrivableTracker(propagator, **(settings | changes))  # type: ignore[arg-type]
 
 
-def flow(segmenter: object = None) -> FlowPropagator:
+def flow(segmenter: object = None, method: str = "dis") -> FlowPropagator:
     """The classical propagator at the closed loop's working width."""
-    return FlowPropagator(segmenter, work_width=NAV.track_flow_width)
+    return FlowPropagator(segmenter, work_width=NAV.track_flow_width, method=method)
 
 
-def test_the_tracker_follows_a_moving_scene_and_asks_once() -> None:
+@pytest.mark.parametrize("method", ["dis", "farneback"])
+def test_the_tracker_follows_a_moving_scene_and_asks_once(method: str) -> None:
     seg = make_segmenter("classical")
     base, truth = synthetic_scene(200, 360)
-    tracker = new_tracker(flow(seg))
+    tracker = new_tracker(flow(seg, method))
     ask = region_under(seg, 0.5, 0.95)  # the trail
     for shift in range(0, 30, 6):  # the view pans 6 px a frame
         frame = np.roll(base, shift, axis=1)
@@ -562,6 +563,18 @@ def test_the_tracker_asks_again_when_the_track_is_lost() -> None:
     assert step.asked and step.why.startswith("lost") and len(calls) == 2
 
 
+def test_given_segments_are_snapped_to_instead_of_the_segmenters() -> None:
+    seg = make_segmenter("classical")
+    scene, _ = synthetic_scene(120, 200)
+    p = flow(seg)
+    p.start(scene, np.zeros((120, 200), bool) | (np.arange(200) < 100)[None, :])
+    halves = np.zeros((120, 200), np.int32)
+    halves[:, 100:] = 1  # two segments: the left half and the right half
+    mask = p.step(scene, halves)
+    assert mask[:, :100].all() and not mask[:, 100:].any()
+    assert p.agreement == pytest.approx(1.0, abs=0.02)
+
+
 def test_the_memory_is_cleared_every_reset_frames_without_asking() -> None:
     seg = make_segmenter("classical")
     scene, _ = synthetic_scene(120, 200)
@@ -585,6 +598,12 @@ def test_bad_tracking_input() -> None:
         p.step(scene[:30])
     with pytest.raises(ValueError, match="^work_width"):
         FlowPropagator(work_width=8)
+    with pytest.raises(ValueError, match="^method"):
+        FlowPropagator(work_width=64, method="lucas-kanade")
+    with pytest.raises(ValueError, match="^segments"):
+        p.step(scene, np.zeros((60, 80), np.float32))
+    with pytest.raises(ValueError, match="^segments"):
+        p.step(scene, np.zeros((30, 80), np.int32))
     with pytest.raises(ValueError, match="^reset_every"):
         new_tracker(p, reset_every=0)
     with pytest.raises(ValueError, match="^min_agreement"):

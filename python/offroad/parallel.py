@@ -116,7 +116,13 @@ def _in_processes(
 ) -> list[R]:
     # spawn, not fork: a fresh interpreter per worker behaves the same on every platform and
     # does not inherit this process's threads (Ray's, a progress bar's) or open connections.
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+    threads = max(1, (os.cpu_count() or 1) // n)
+    pool = ProcessPoolExecutor(
+        max_workers=n,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=_share_cores,
+        initargs=(threads,),
+    )
     futures: dict[Future[R], int] = {}
     out: dict[int, R] = {}
     try:
@@ -135,6 +141,20 @@ def _in_processes(
         raise
     pool.shutdown()
     return [out[i] for i in range(len(items))]
+
+
+def _share_cores(threads: int) -> None:
+    """A worker's start: at most `threads` threads for the libraries that start their own
+    (BLAS and OpenMP through the environment, read when numpy loads, which it has not yet in a
+    fresh worker; OpenCV through its call), so that N workers on N cores do not each run a
+    thread per core and slow one another down."""
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, str(threads))
+    try:
+        import cv2
+    except ImportError:  # pragma: no cover - opencv is a dependency
+        return
+    cv2.setNumThreads(threads)
 
 
 def _stop_pool(pool: ProcessPoolExecutor, futures: dict[Future[Any], int]) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import cv2
@@ -39,22 +40,45 @@ def fit_within(image: np.ndarray, max_side: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Segmentation:
-    """What one frame gave: the numbered `regions`, the `annotated` image and the `collage`
-    (RGB), the `prompts` used, and seconds per stage."""
+    """What one frame gave: the numbered `regions`, the `prompts` used, the segmenter's label
+    image where it made one (`labels`, (H, W) int: a segmenter with `partition`; else None),
+    seconds per stage, and the `annotated` image and the `collage` (RGB), drawn on `image` when
+    first read (their time is then `seconds["draw"]`)."""
 
     regions: Regions
-    annotated: np.ndarray
-    collage: np.ndarray
+    image: np.ndarray
     prompts: np.ndarray
     seconds: dict[str, float] = field(default_factory=dict)
+    labels: np.ndarray | None = None
+
+    @cached_property
+    def annotated(self) -> np.ndarray:
+        t = time.perf_counter()
+        out = annotate(self.image, self.regions)
+        self.seconds["draw"] = self.seconds.get("draw", 0.0) + time.perf_counter() - t
+        return out
+
+    @cached_property
+    def collage(self) -> np.ndarray:
+        shown = self.annotated
+        t = time.perf_counter()
+        out = collage(self.image, shown)
+        self.seconds["draw"] = self.seconds.get("draw", 0.0) + time.perf_counter() - t
+        return out
 
 
 def segment_frame(
-    segmenter: Segmenter, image: np.ndarray, config: PerceptionConfig | None = None
+    segmenter: Segmenter,
+    image: np.ndarray,
+    config: PerceptionConfig | None = None,
+    *,
+    draw: bool = True,
 ) -> Segmentation:
     """Runs `segmenter` on `image` with the prompt grid of `config`, then the paper's merging,
-    area filter and numbering, and draws the overlay and the collage. A segmenter that offers
-    `partition(image, points)` (segments of one label image) takes the fast exact path."""
+    area filter and numbering, and draws the overlay and the collage (with `draw=False`, only
+    when they are first read: the closed loop needs them only for the ticks that ask the
+    reasoner). A segmenter that offers `partition(image, points)` (segments of one label image)
+    takes the fast exact path."""
     cfg = config or PerceptionConfig()
     image = check_image(image)
     h, w = image.shape[:2]
@@ -63,6 +87,7 @@ def segment_frame(
     points = prompt_grid(h, w, cfg.prompts_per_side, cfg.prompt_lo, cfg.prompt_hi)
     tau_area = scaled_area_threshold(h, w, cfg.tau_area)
     partition = getattr(segmenter, "partition", None)
+    labels = None
     if partition is not None:
         labels, under = partition(image, points)
         times["segment"] = time.perf_counter() - t
@@ -74,11 +99,10 @@ def segment_frame(
         t = time.perf_counter()
         regions = postprocess(masks, cfg.tau_iou, tau_area, cfg.first_id)
     times["postprocess"] = time.perf_counter() - t
-    t = time.perf_counter()
-    annotated = annotate(image, regions)
-    both = collage(image, annotated)
-    times["draw"] = time.perf_counter() - t
-    return Segmentation(regions, annotated, both, points, times)
+    result = Segmentation(regions, image, points, times, labels)
+    if draw:
+        result.collage  # noqa: B018 (drawn now, and timed)
+    return result
 
 
 def write_segmentation(out: Path, result: Segmentation) -> list[Path]:

@@ -338,8 +338,9 @@ class Sam2Propagator:
         state["frames_tracked_per_obj"][0][0] = {"reverse": False}
         self._state, self._frame, self._shape = state, 0, (h, w)
 
-    def step(self, image: np.ndarray) -> np.ndarray:
-        """The tracked mask on the next frame: (H, W) bool, empty when SAM2 lost the area."""
+    def step(self, image: np.ndarray, segments: np.ndarray | None = None) -> np.ndarray:
+        """The tracked mask on the next frame: (H, W) bool, empty when SAM2 lost the area
+        (`segments` is not used: SAM2's memory carries the mask)."""
         if self._state is None or self._shape is None:
             raise RuntimeError("step: call start(image, mask) before the first step")
         image = check_image(image)

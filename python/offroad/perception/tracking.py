@@ -21,32 +21,48 @@ import numpy as np
 from offroad.perception.segmenters import check_image, parse_spec
 
 
+FLOW_METHODS = ("dis", "farneback")  # the classical propagator's optical flows
+
+
 @runtime_checkable
 class Propagator(Protocol):
     """Carries a mask through a stream of frames.
 
     `start(image, mask)` forgets everything and starts from `mask` ((H, W) bool) on `image`
-    ((H, W, 3) uint8 RGB); `step(image)` takes the next frame and returns the mask there
-    ((H, W) bool, possibly empty when the area left the view)."""
+    ((H, W, 3) uint8 RGB); `step(image, segments)` takes the next frame and returns the mask
+    there ((H, W) bool, possibly empty when the area left the view). `segments`, when given, is
+    a label image of that frame ((H, W) int) the caller has already made (the tick's
+    segmentation); a propagator that snaps to segments uses it instead of making its own, and
+    one that does not ignores it."""
 
     def start(self, image: np.ndarray, mask: np.ndarray) -> None: ...
 
-    def step(self, image: np.ndarray) -> np.ndarray: ...
+    def step(self, image: np.ndarray, segments: np.ndarray | None = None) -> np.ndarray: ...
 
 
 class FlowPropagator:
-    """The classical propagator: dense optical flow (Farneback) from the new frame back to the
-    previous one, on a copy `work_width` pixels wide (`NavConfig.track_flow_width` in the
-    closed loop), pulls the previous mask onto the new frame; with a `segmenter` that offers
-    `labels(image)` (the classical one), the result is then snapped to the new frame's
-    segments: a segment is in when at least half of it is covered. Its memory is the previous
-    frame and mask."""
+    """The classical propagator: dense optical flow from the new frame back to the previous
+    one (`method`: "dis", OpenCV's DIS flow at its fast preset, 2-5 ms on a 320 x 180 copy; or
+    "farneback", Farneback's, about 35 ms), on a copy `work_width` pixels wide
+    (`NavConfig.track_flow_width` in the closed loop), pulls the previous mask onto the new
+    frame; the result is then snapped to the
+    new frame's segments (those `step` is given, else those of a `segmenter` that offers
+    `labels(image)`, the classical one): a segment is in when at least half of it is covered.
+    Its memory is the previous frame and mask."""
 
-    def __init__(self, segmenter: object | None = None, *, work_width: int):
+    def __init__(
+        self, segmenter: object | None = None, *, work_width: int, method: str = "dis"
+    ):
         if not isinstance(work_width, int) or work_width < 16:
             raise ValueError(f"work_width: expected at least 16 pixels, got {work_width!r}")
+        if method not in FLOW_METHODS:
+            raise ValueError(f"method: expected one of {', '.join(FLOW_METHODS)}, got {method!r}")
         self.segmenter = segmenter
         self.work_width = work_width
+        self.method = method
+        self._dis = (
+            cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST) if method == "dis" else None
+        )
         self._grey: np.ndarray | None = None
         self._mask: np.ndarray | None = None
         #: Agreement (IoU) of the last flow-carried mask with its snapped version; 1 unsnapped.
@@ -64,7 +80,7 @@ class FlowPropagator:
         self._grey, self._mask = self._small(image), mask.copy()
         self.agreement = 1.0
 
-    def step(self, image: np.ndarray) -> np.ndarray:
+    def step(self, image: np.ndarray, segments: np.ndarray | None = None) -> np.ndarray:
         if self._grey is None or self._mask is None:
             raise RuntimeError("step: call start(image, mask) first")
         image = check_image(image)
@@ -75,7 +91,10 @@ class FlowPropagator:
             )
         grey = self._small(image)
         # Backward flow: for each pixel of the new frame, where it was in the previous one.
-        flow = cv2.calcOpticalFlowFarneback(grey, self._grey, None, 0.5, 3, 21, 3, 5, 1.1, 0)
+        if self._dis is not None:
+            flow = self._dis.calc(grey, self._grey, None)
+        else:
+            flow = cv2.calcOpticalFlowFarneback(grey, self._grey, None, 0.5, 3, 21, 3, 5, 1.1, 0)
         sh, sw = grey.shape
         gx, gy = np.meshgrid(np.arange(sw, dtype=np.float32), np.arange(sh, dtype=np.float32))
         prev_small = cv2.resize(self._mask.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_AREA)
@@ -88,9 +107,18 @@ class FlowPropagator:
             borderValue=0,
         )
         mask = cv2.resize(carried, (w, h), interpolation=cv2.INTER_LINEAR) >= 0.5
-        segments = getattr(self.segmenter, "labels", None)
-        if segments is not None:
-            labels = segments(image)
+        make_labels = getattr(self.segmenter, "labels", None)
+        if segments is not None or make_labels is not None:
+            labels = segments if segments is not None else make_labels(image)  # type: ignore[misc]
+            if (
+                not isinstance(labels, np.ndarray)
+                or labels.shape != (h, w)
+                or labels.dtype.kind not in "iu"
+                or (labels.size and labels.min() < 0)
+            ):
+                raise ValueError(
+                    f"segments: expected an ({h}, {w}) array of non-negative integer labels"
+                )
             flat = labels.ravel()
             n = int(flat.max()) + 1
             covered = np.bincount(flat, mask.ravel(), n) / np.maximum(
@@ -171,13 +199,20 @@ class DrivableTracker:
         self.propagator.start(image, mask)
         self._since, self._area = 0, int(mask.sum())
 
-    def update(self, image: np.ndarray, ask: Callable[[np.ndarray], np.ndarray]) -> TrackStep:
+    def update(
+        self,
+        image: np.ndarray,
+        ask: Callable[[np.ndarray], np.ndarray],
+        segments: np.ndarray | None = None,
+    ) -> TrackStep:
+        """The drivable mask of `image` (see the class's text); `segments` (optional) is the
+        frame's label image, handed to the propagator."""
         image = check_image(image)
         self.frames += 1
         if self.frames == 1:
             why = "first frame"
         else:
-            mask = self.propagator.step(image)
+            mask = self.propagator.step(image, segments)
             self._since += 1
             area = int(mask.sum())
             agreement = float(getattr(self.propagator, "agreement", 1.0))
