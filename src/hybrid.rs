@@ -356,6 +356,13 @@ impl PyHybridAStar {
         run_detached(py, || inner.collides(g, pose))
     }
 
+    /// The work of the last `plan` or `plan_along`, whether it found a path or not (a failed
+    /// search's expansions and seconds: out of budget, or out of room).
+    #[getter]
+    fn last_stats(&self, py: Python<'_>) -> PyLocalStats {
+        self.lock(py).last_stats().into()
+    }
+
     #[getter]
     fn vehicle(&self, py: Python<'_>) -> PyVehicleParams {
         PyVehicleParams {

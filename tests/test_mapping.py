@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from offroad.config import NavConfig
-from offroad.mapping import GeometryCheck, Mapper, inflated
+from offroad.mapping import GeometryCheck, Inflation, Mapper, inflated
 from offroad.planner import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 
 NAV = NavConfig()
@@ -86,6 +86,33 @@ def test_planning_grid_follows_the_map_and_reports_changes() -> None:
     assert changed == {(ix, iy) for iy, ix in np.argwhere(want != UNKNOWN)}
     # nothing new: nothing changes
     assert len(m.refresh_planning(keep=[(0, 0)])) == 0
+
+
+def test_the_cost_layer_decays_from_obstacles_and_reports_changes() -> None:
+    grid = OccupancyGrid(60, 20, 0.2)
+    grid.set_cells(np.array([(x, y) for x in range(60) for y in range(20)]), FREE)
+    grid.set_cells(np.array([(30, 10)]), OCCUPIED)
+    layer = Inflation(weight=2.0, decay=1.5, reach=2.0)
+    m = Mapper(grid, 0.4, None, map_range=100.0, inflation=layer)
+    cells, costs = m.refresh_costs()
+    assert len(cells) == len(costs) > 0 and costs.dtype == np.float32
+    c = m.costs
+    assert c[10, 30] == pytest.approx(2.0) and c[10, 32] == pytest.approx(2.0)  # grown cells
+    # 1 m from the obstacle, 0.6 m beyond the grown radius: 2 exp(-1.5 * 0.6)
+    assert c[10, 35] == pytest.approx(2.0 * np.exp(-1.5 * 0.6), rel=1e-4)
+    assert c[10, 30 + 13] == 0.0  # 2.6 m: beyond reach
+    assert c[10, 34] > c[10, 35] > c[10, 36] > 0  # falls with distance
+    assert np.allclose(c[:, 31:45], c[:, 29:15:-1], atol=1e-6)  # the same either side
+    assert len(m.refresh_costs()[0]) == 0  # nothing new
+    grid.set_cells(np.array([(30, 10)]), FREE)
+    cells, costs = m.refresh_costs()
+    assert (costs == 0).all() and {tuple(x) for x in cells.tolist()} >= {(30, 10), (35, 10)}
+    assert not m.costs.any()
+    without = Mapper(grid, 0.4, None, map_range=100.0)
+    assert len(without.refresh_costs()[0]) == 0
+    for bad in ({"weight": -1.0}, {"decay": float("nan")}, {"reach": float("inf")}):
+        with pytest.raises(ValueError, match=f"^{next(iter(bad))}"):
+            replace(layer, **bad)
 
 
 def test_bad_arguments() -> None:

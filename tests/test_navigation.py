@@ -102,8 +102,26 @@ class Outage:
         return self.inner.choose(query)
 
 
+class Forgetful(FlowPropagator):
+    """Loses the track every frame, so that every tick asks the reasoner (the tick's segments
+    can make a carried mask agree exactly, so `track_agreement=1.0` alone does not)."""
+
+    def step(self, image: np.ndarray, segments: np.ndarray | None = None) -> np.ndarray:
+        mask = super().step(image, segments)
+        self.agreement = 0.0
+        return mask
+
+
+def asking_every_tick(nav: Navigator) -> Navigator:
+    """`nav` with a tracker that asks the reasoner on every tick."""
+    nav.tracker = nav._new_tracker(
+        Forgetful(nav.segmenter, work_width=nav.config.track_flow_width)
+    )
+    return nav
+
+
 def test_a_reasoner_failing_every_third_call_never_crashes_a_run() -> None:
-    r = navigator("short", reasoner=Flaky(), max_time=60.0, track_agreement=1.0).run()
+    r = asking_every_tick(navigator("short", reasoner=Flaky(), max_time=60.0)).run()
     kinds = {f.kind for f in r.faults}
     assert "reasoner" in kinds
     assert r.reached, r.reason
@@ -111,7 +129,7 @@ def test_a_reasoner_failing_every_third_call_never_crashes_a_run() -> None:
 
 def test_a_ten_second_outage_slows_then_stops_and_the_run_goes_on() -> None:
     clock = [0.0]
-    nav = navigator("short", max_time=60.0, track_agreement=1.0)
+    nav = asking_every_tick(navigator("short", max_time=60.0))
     nav.reasoner = Outage(clock, until=12.0)
     speeds = []
     while True:
@@ -233,7 +251,12 @@ def configured(stack: NavStack) -> dict[str, object]:
     mapper, tracker, follower = stack.mapper, stack.tracker, stack.follower
     check = mapper.geometry
     assert check is not None and isinstance(tracker.propagator, FlowPropagator)
-    planners = (stack.local_planner, stack.tight_planner, stack.seen_planner)
+    planners = (
+        stack.local_planner,
+        stack.tight_planner,
+        stack.seen_planner,
+        stack.seen_tight_planner,
+    )
     distances = {p.options["obstacle_distance"] for p in planners}
     weights = {p.options["obstacle_weight"] for p in planners}
     assert len(distances) == len(weights) == 1  # all three planners alike
@@ -250,6 +273,11 @@ def configured(stack: NavStack) -> dict[str, object]:
         "hazard_grow": check.grow,
         "local_time_limit": stack.local_planner.options["time_limit"],
         "tight_time_limit": stack.tight_planner.options["time_limit"],
+        "local_expansions": stack.local_planner.options["max_expansions"],
+        "tight_expansions": stack.tight_planner.options["max_expansions"],
+        "cost_weight": mapper.inflation.weight,
+        "cost_decay": mapper.inflation.decay,
+        "cost_reach": mapper.inflation.reach,
         "obstacle_distance": distances.pop(),
         "obstacle_weight": weights.pop(),
         "plan_steer": steer.pop(),
@@ -288,6 +316,11 @@ def expected(nav: NavConfig, perception: PerceptionConfig, control: ControlConfi
         "hazard_grow",
         "local_time_limit",
         "tight_time_limit",
+        "local_expansions",
+        "tight_expansions",
+        "cost_weight",
+        "cost_decay",
+        "cost_reach",
         "obstacle_distance",
         "obstacle_weight",
         "plan_steer",
@@ -337,6 +370,11 @@ def test_the_stack_runs_with_what_offroad_config_says() -> None:
         hazard_grow=1,
         local_time_limit=0.3,
         tight_time_limit=1.2,
+        local_expansions=5000,
+        tight_expansions=20000,
+        cost_weight=1.0,
+        cost_decay=2.0,
+        cost_reach=1.5,
         obstacle_distance=0.8,
         obstacle_weight=2.0,
         plan_steer=0.4,

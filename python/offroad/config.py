@@ -83,6 +83,9 @@ class NavConfig:
     hazard_spread: float = 0.3  # metres between a cell's lowest and highest point: a wall
     hazard_min_points: int = 2  # cells with fewer points are not judged by the geometric check
     hazard_grow: int = 2  # cells: the geometric check's hazards are grown by this many each way
+    cost_weight: float = 2.0  # D* Lite's cost map: extra cost per metre beside obstacles...
+    cost_decay: float = 1.5  # 1/m: ... falling off this fast with distance ...
+    cost_reach: float = 2.5  # metres: ... to nothing this far beyond the grown obstacles
     replan_margin: float = 0.15  # keep the global path unless blocked or 15 % (+ slack) longer
     replan_slack: float = 2.0  # metres: that slack
     replan_reach: int = 3  # cells: ... and only while it passes this near the vehicle
@@ -91,9 +94,13 @@ class NavConfig:
     local_keep_remaining: float = 6.0  # till done) and longer than this many metres
     manoeuvre_keep_remaining: float = 0.5  # metres: a manoeuvre is kept while more is left
     clear_check_stride: int = 5  # every n-th pose of a kept trajectory is checked for collision
-    local_time_limit: float = 0.4  # seconds per Hybrid A* search
+    # Hybrid A*'s budgets are expansions, so that a run's plans do not depend on how busy the
+    # machine is; the time limits only bound a search on a machine far slower than expected.
+    local_expansions: int = 6000  # per Hybrid A* search (about 0.4 s here)
+    local_time_limit: float = 1.5  # seconds per Hybrid A* search, at most
     local_retry: float = 1.0  # seconds a stopped vehicle waits after a failed search
-    tight_time_limit: float = 1.5  # seconds for the margin-free search of a stopped vehicle
+    tight_expansions: int = 25000  # for the margin-free search of a stopped vehicle (1.5 s)
+    tight_time_limit: float = 5.0  # seconds for that search, at most
     tight_retry: float = 2.0  # seconds between two such searches (they are long)
     stopped_speed: float = 0.1  # m/s: below this the vehicle counts as stopped for them
     unstuck_clearance: float = 0.1  # metres around the footprint freed for the way out they plan
@@ -104,6 +111,12 @@ class NavConfig:
     obstacle_distance: float = 1.0  # metres from the footprint at which that cost falls to 0
     recovery_after: float = 3.0  # seconds without a plan before label obstacles nearby go
     recovery_radius: float = 12.0  # metres around the vehicle whose label obstacles go
+    backup_distance: float = 4.0  # metres a recovery backs up along the driven trail, at most
+    backup_min: float = 0.8  # metres: a shorter clear way back is not taken
+    backup_speed: float = 1.0  # m/s while backing up
+    backup_follow: float = 1.5  # metres: a global path this near the trail leads back along it
+    trail_length: float = 30.0  # metres of driven trail kept for backing up
+    blind_backup: float = 1.5  # metres a plan may back up over ground never seen
     fault_slowdown: float = 0.5  # speed factor while perception is failing
     fault_stop_after: float = 3.0  # seconds of failing perception before the vehicle stops
     track_agreement: float = 0.9  # the tracker asks again below this agreement (IoU)
@@ -136,6 +149,12 @@ class NavConfig:
             "tight_time_limit",
             "recovery_after",
             "recovery_radius",
+            "backup_distance",
+            "backup_min",
+            "backup_speed",
+            "backup_follow",
+            "trail_length",
+            "blind_backup",
             "obstacle_distance",
             "stopped_speed",
             "tight_retry",
@@ -150,7 +169,12 @@ class NavConfig:
             raise ValueError(
                 f"perception_every: expected a positive integer, got {self.perception_every!r}"
             )
-        for name, low in (("replan_reach", 0), ("clear_check_stride", 1)):
+        for name, low in (
+            ("replan_reach", 0),
+            ("clear_check_stride", 1),
+            ("local_expansions", 1),
+            ("tight_expansions", 1),
+        ):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
                 raise ValueError(f"{name}: expected an integer >= {low}, got {v!r}")

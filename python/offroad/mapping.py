@@ -47,6 +47,41 @@ def inflated(
 
 
 @dataclass(frozen=True)
+class Inflation:
+    """The cost map's inflation layer, as ROS costmaps' inflation layer makes it: a cell at
+    `d` metres from the nearest obstacle, beyond the `radius` already grown into obstacles,
+    costs `weight * exp(-decay * (d - radius))` more per metre to cross, up to `reach` metres
+    beyond `radius`, and nothing farther. D* Lite's paths then keep to the middle of open ground
+    and away from gaps barely wide enough. (The closed loop's values: `NavConfig.cost_weight`,
+    `cost_decay`, `cost_reach`.)"""
+
+    weight: float  # extra cost per metre just beyond the grown obstacles (a multiplier)
+    decay: float  # 1/m: how fast it falls with distance
+    reach: float  # metres beyond the grown obstacles where it stops
+
+    def __post_init__(self) -> None:
+        for name in ("weight", "decay", "reach"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name}: expected a non-negative number, got {v!r}")
+
+    def costs(self, grid: OccupancyGrid, radius: float) -> np.ndarray:
+        """(H, W) float32 costs of `grid`'s cells for obstacles grown by `radius` metres (the
+        grown cells and the obstacles themselves get the full `weight`: they are not entered
+        anyway)."""
+        cells = grid.to_array()
+        h, w = cells.shape
+        if self.weight == 0 or not (cells == OCCUPIED).any():
+            return np.zeros((h, w), np.float32)
+        clear = (cells != OCCUPIED).astype(np.uint8)
+        d = cv2.distanceTransform(clear, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * grid.cell_size
+        beyond = np.maximum(d - radius, 0.0)
+        out = self.weight * np.exp(-self.decay * beyond)
+        out[beyond > self.reach] = 0.0
+        return out.astype(np.float32)
+
+
+@dataclass(frozen=True)
 class GeometryCheck:
     """Which cells the vehicle cannot take whatever the reasoner says, from the points' heights
     (the grid's per-cell lowest and highest z over every frame): a cell is a hazard when its
@@ -109,8 +144,11 @@ class Mapper:
     obstacles grown by `inflate` metres (half the vehicle's width), which D* Lite plans on and
     which `refresh_planning` brings up to date in place, returning the cells that changed: all
     a D* Lite built on it needs. `keep` cells (around the vehicle, the goal) are never grown
-    over. `geometry` (or None: no geometric check) adds hazards; `map_range` and
-    `obstacle_range` (default: `map_range`) bound what is mapped (see `add_frame`)."""
+    over. With an `inflation`, the planning grid has a cost layer too (`costs`, see
+    `Inflation`), which `refresh_costs` brings up to date, returning the cells whose cost
+    changed and their costs, for `DStarLite.set_costs`. `geometry` (or None: no geometric
+    check) adds hazards; `map_range` and `obstacle_range` (default: `map_range`) bound what is
+    mapped (see `add_frame`)."""
 
     def __init__(
         self,
@@ -119,6 +157,7 @@ class Mapper:
         geometry: GeometryCheck | None,
         map_range: float,
         obstacle_range: float | None = None,
+        inflation: Inflation | None = None,
     ):
         for name, v in (("map_range", map_range), ("obstacle_range", obstacle_range)):
             if v is None and name == "obstacle_range":
@@ -131,6 +170,8 @@ class Mapper:
         self.geometry = geometry
         self.map_range = float(map_range)
         self.planning = inflated(grid, inflate)
+        self.inflation = inflation
+        self.costs = np.zeros(grid.shape, np.float32)
         # The geometric check's hazards as of the last frame (height evidence changes only
         # with frames), grown and not, (H, W) bool; and how many cells the grown ones cover.
         self.hazard = np.zeros(grid.shape, bool)
@@ -149,6 +190,17 @@ class Mapper:
         if not changed:
             return np.zeros((0, 2), np.int64)
         return np.concatenate(changed)
+
+    def refresh_costs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Brings the cost layer up to date with the map; returns the cells whose cost changed,
+        (M, 2) int64 (ix, iy), and their new costs, (M,) float32 (none without an
+        `inflation`)."""
+        if self.inflation is None:
+            return np.zeros((0, 2), np.int64), np.zeros(0, np.float32)
+        want = self.inflation.costs(self.grid, self.inflate)
+        iy, ix = np.nonzero(want != self.costs)
+        self.costs = want
+        return np.column_stack([ix, iy]).astype(np.int64), want[iy, ix]
 
     def add_frame(
         self, points: np.ndarray, drivable: np.ndarray, origin: tuple[float, float]

@@ -28,7 +28,7 @@ import math
 import resource
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,7 +38,7 @@ from offroad.perception.tracking import Propagator
 from offroad.planner import VehicleParams
 from offroad.sim.camera import Camera, CameraParams
 from offroad.sim.world import Scenario, World
-from offroad.stack import Fault, NavStack, PerceptionFault, Snapshot, fault_counts
+from offroad.stack import Fault, NavStack, PerceptionFault, Search, Snapshot, fault_counts
 from offroad.vehicle import footprint_at, step
 from offroad.vlm.reasoners import Reasoner
 
@@ -64,6 +64,13 @@ class RunResult:
     track: np.ndarray  # (T, 5): t, x, y, heading, speed
     peak_rss_mb: float
     final_distance: float
+    # Where the run ended, and what the planners last said: for the failure report.
+    final_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    global_path: np.ndarray | None = None  # (K, 2) cells, the last global path
+    trajectory: np.ndarray | None = None  # (K, 4), the last local trajectory
+    searches: list[Search] = field(default_factory=list)  # the last Hybrid A* searches
+    search_counts: dict[str, int] = field(default_factory=dict)  # "planner outcome": count
+    recoveries: dict[str, int] = field(default_factory=dict)  # recovery behaviour: times run
 
     def metrics(self) -> dict[str, object]:
         """The run as JSON-ready numbers: outcome, time, distance, calls, faults, timings."""
@@ -91,6 +98,8 @@ class RunResult:
             "tracker_resets": self.tracker_resets,
             "hazard_cells": self.hazard_cells,
             "faults": kinds,
+            "recoveries": self.recoveries,
+            "searches": self.search_counts,
             "first_faults": [f.__dict__ for f in self.faults[:20]],
             "stages": stages,
             "peak_rss_mb": round(self.peak_rss_mb, 1),
@@ -230,13 +239,19 @@ class Navigator(NavStack):
             distance=self.distance,
             perception_ticks=self.perception_ticks,
             reasoner_calls=self.reasoner_calls,
-            tracker_resets=self.tracker.resets,
+            tracker_resets=self.tracker_resets,
             hazard_cells=self.mapper.hazard_cells,
             faults=self.faults,
             stage_seconds=self.stage_seconds,
             track=np.array(self.track).reshape(-1, 5),
             peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
             final_distance=self.goal_distance(),
+            final_pose=self.state.pose,
+            global_path=None if self.global_path is None else self.global_path.copy(),
+            trajectory=None if self.trajectory is None else self.trajectory.copy(),
+            searches=list(self.searches),
+            search_counts={f"{p} {o}": n for (p, o), n in sorted(self.search_counts.items())},
+            recoveries=dict(self.recoveries),
         )
 
 

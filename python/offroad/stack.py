@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Protocol
@@ -29,7 +29,7 @@ import numpy as np
 
 from offroad.config import ControlConfig, GridConfig, NavConfig, PerceptionConfig
 from offroad.control import PathFollower
-from offroad.mapping import GeometryCheck, Mapper
+from offroad.mapping import GeometryCheck, Inflation, Mapper
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter
 from offroad.perception.tracking import DrivableTracker, Propagator, make_propagator
@@ -59,6 +59,20 @@ class Fault:
     t: float
     kind: str  # "reasoner", "no points", "no global path", "no local plan", "recovery"
     message: str
+
+
+@dataclass(frozen=True)
+class Search:
+    """One Hybrid A* search of the loop at time `t`: which planner ran it (`local`, `tight`,
+    `unstuck`, `seen`, or a recovery's), what came of it (`found`, or the `NoPathError`'s
+    reason: `budget_exhausted`, `unreachable`, `start_in_collision`, `goal_in_collision`), and
+    its work."""
+
+    t: float
+    planner: str
+    outcome: str
+    expansions: int
+    seconds: float
 
 
 def fault_counts(faults: Iterable[Fault]) -> dict[str, int]:
@@ -150,10 +164,12 @@ class NavStack:
             geometry if cfg.geometry else None,
             cfg.map_range,
             cfg.obstacle_range,
+            Inflation(cfg.cost_weight, cfg.cost_decay, cfg.cost_reach),
         )
         self.tracker = self._new_tracker(
             propagator or make_propagator("classical", segmenter, flow_width=cfg.track_flow_width)
         )
+        self._earlier_resets = 0  # of trackers replaced since (see `_restart_tracker`)
         # Hybrid A* plans with a little less steering than the vehicle has, leaving the
         # controller room to correct (see `offroad.control.PathFollower`).
         # Its footprint is grown by `plan_margin` on every side, for the cells' quantisation
@@ -169,6 +185,7 @@ class NavStack:
         self.local_planner = HybridAStar(
             planned,
             time_limit=cfg.local_time_limit,
+            max_expansions=cfg.local_expansions,
             obstacle_weight=cfg.obstacle_weight,
             obstacle_distance=cfg.obstacle_distance,
         )
@@ -180,6 +197,7 @@ class NavStack:
         self.tight_planner = HybridAStar(
             exact,
             time_limit=cfg.tight_time_limit,
+            max_expansions=cfg.tight_expansions,
             obstacle_weight=cfg.obstacle_weight,
             obstacle_distance=cfg.obstacle_distance,
         )
@@ -187,6 +205,16 @@ class NavStack:
         self.seen_planner = HybridAStar(
             planned,
             time_limit=cfg.local_time_limit,
+            max_expansions=cfg.local_expansions,
+            obstacle_weight=cfg.obstacle_weight,
+            obstacle_distance=cfg.obstacle_distance,
+            unknown_is_obstacle=True,
+        )
+        # ... and the same without the margin, for when that margin touches an obstacle.
+        self.seen_tight_planner = HybridAStar(
+            exact,
+            time_limit=cfg.tight_time_limit,
+            max_expansions=cfg.tight_expansions,
             obstacle_weight=cfg.obstacle_weight,
             obstacle_distance=cfg.obstacle_distance,
             unknown_is_obstacle=True,
@@ -218,6 +246,16 @@ class NavStack:
         self._trajectory_t = -math.inf
         self._local_failed_at = -math.inf
         self.reasoner_calls = 0
+        # The last Hybrid A* searches (what a failure report shows), and how many of each
+        # planner and outcome there were.
+        self.searches: deque[Search] = deque(maxlen=12)
+        self.search_counts: Counter[tuple[str, str]] = Counter()
+        # How many times each recovery behaviour ran (see `recover`).
+        self.recoveries: Counter[str] = Counter()
+        # The driven trail, a pose a tick (the way back for `back_up`), and its length.
+        self.trail: deque[tuple[float, float, float]] = deque()
+        self._trail_length = 0.0
+        self._backing_up = False
         self._footprint = footprint_points(self.vehicle)
         self._fine_footprint = footprint_points(self.vehicle, spacing=cfg.footprint_spacing)
 
@@ -230,6 +268,16 @@ class NavStack:
             min_fraction=cfg.track_min_fraction,
             min_agreement=cfg.track_agreement,
         )
+
+    def _restart_tracker(self) -> None:
+        """A new tracker on the same propagator: the next tick asks the reasoner."""
+        self._earlier_resets += self.tracker.resets
+        self.tracker = self._new_tracker(self.tracker.propagator)
+
+    @property
+    def tracker_resets(self) -> int:
+        """How many times the trackers' memory was cleared (every `tracker_reset` frames)."""
+        return self._earlier_resets + self.tracker.resets
 
     def goal_distance(self) -> float:
         return math.hypot(self.state.x - self.goal[0], self.state.y - self.goal[1])
@@ -309,7 +357,7 @@ class NavStack:
             nonlocal seg
             if seg is None:
                 t1 = time.perf_counter()
-                seg = segment_frame(self.segmenter, frame.rgb, self.perception)
+                seg = segment_frame(self.segmenter, frame.rgb, self.perception, draw=False)
                 self._timed("segment", t1)
             return seg
 
@@ -325,7 +373,7 @@ class NavStack:
         try:
             if self.tracker.frames > 0 and self.drivable is None:
                 # The first frames' reasoner calls all failed: start the track again.
-                self.tracker = self._new_tracker(self.tracker.propagator)
+                self._restart_tracker()
 
             def ask_reasoner(image: np.ndarray) -> np.ndarray:
                 nonlocal asked
@@ -333,7 +381,14 @@ class NavStack:
                 self.reasoner_calls += 1
                 return self._reason(image, frame, segmentation())
 
-            step_ = self.tracker.update(frame.rgb, ask_reasoner)
+            segments = None
+            if self.config.unjudged_unknown:
+                # The tick segments the frame anyway (the map needs to know which pixels were
+                # judged): the tracker snaps to those segments rather than making its own.
+                t1 = time.perf_counter()
+                segments = segmentation().labels
+                t0 += time.perf_counter() - t1  # counted as "segment", not "track"
+            step_ = self.tracker.update(frame.rgb, ask_reasoner, segments)
             self.drivable = step_.mask
         except PerceptionFault as e:
             ok = False
@@ -399,10 +454,15 @@ class NavStack:
                 self.idle()
 
     def recover(self) -> None:
-        """Called while no plan is found: after `recovery_after` seconds, forget the labels'
-        obstacles (not the geometric check's) within `recovery_radius` of the vehicle, so that
-        the next frames map them again; frames that called the way ahead not drivable by
-        mistake can otherwise hold the vehicle for good."""
+        """Called while no plan is found: every `recovery_after` seconds without one, the first
+        recovery behaviour that applies (`recoveries` counts each):
+        - out of a dead end: where the global path leads back the way the vehicle came, back
+          up along the driven trail as far as the path follows it (at least `backup_distance`);
+        - forget labels: the labels' obstacles (not the geometric check's) within
+          `recovery_radius` of the vehicle go, and the tracker's memory with them, so that the
+          next tick asks the reasoner again and the next frames map them anew (a wrong answer,
+          carried from frame to frame by the tracker, can otherwise hold the vehicle for good);
+        - with none to forget, back up `backup_distance` along the trail, for room to turn."""
         cfg = self.config
         if self.trajectory is not None:
             self.blocked_since = None
@@ -413,6 +473,35 @@ class NavStack:
         if self.t - self.blocked_since < cfg.recovery_after:
             return
         self.blocked_since = self.t
+        back = self._path_back_along_trail()
+        if back > 0 and self.back_up(max(back, cfg.backup_distance)):
+            return  # a dead end: the way on is the way back
+        if self.forget_labels():
+            return
+        self.back_up(cfg.backup_distance)
+
+    def _path_back_along_trail(self) -> float:
+        """How many metres of the driven trail, from the vehicle back, the global path runs
+        along (within `backup_follow` of it): more than zero when the way on is the way the
+        vehicle came, as out of a dead end."""
+        if self.global_path is None or len(self.global_path) < 2 or not self.trail:
+            return 0.0
+        path = self.grid.cells_to_world(np.ascontiguousarray(self.global_path[:200]))
+        trail = np.array([self.state.pose[:2], *[p[:2] for p in reversed(self.trail)]])
+        d = np.hypot(trail[:, None, 0] - path[None, :, 0], trail[:, None, 1] - path[None, :, 1])
+        near = d.min(axis=1) <= self.config.backup_follow
+        # The path must lead back: its point a few metres on lies along the trail, behind.
+        ahead = path[min(len(path) - 1, 15)]
+        hx, hy = math.cos(self.state.heading), math.sin(self.state.heading)
+        if (ahead[0] - self.state.x) * hx + (ahead[1] - self.state.y) * hy >= 0:
+            return 0.0
+        k = int(np.argmin(near)) if not near.all() else len(near)
+        return float(np.hypot(*np.diff(trail[:k], axis=0).T).sum()) if k > 1 else 0.0
+
+    def forget_labels(self) -> bool:
+        """Recovery: forgets the labels' obstacles within `recovery_radius` (see `recover`);
+        whether there were any."""
+        cfg = self.config
         cells = self.grid.to_array()
         h, w = cells.shape
         cx, cy = self.centre_cell()
@@ -421,23 +510,105 @@ class NavStack:
         window = cells[y0:y1, x0:x1] == OCCUPIED
         window &= ~self.mapper.hazard[y0:y1, x0:x1]
         iy, ix = np.nonzero(window)
+        if not len(iy):
+            return False
         cleared = self.grid.set_cells(np.column_stack([ix + x0, iy + y0]), UNKNOWN)
+        # The tracker would carry the same answer onto the next frames and map the same
+        # obstacles again: its memory goes too, so that the next tick asks the reasoner afresh.
+        self._restart_tracker()
+        self.recoveries["forget labels"] += 1
         self._fault(
-            "recovery", f"forgot {len(cleared)} label obstacles within {cfg.recovery_radius:g} m"
+            "recovery",
+            f"forgot {len(cleared)} label obstacles within {cfg.recovery_radius:g} m; asking "
+            "the reasoner again",
         )
+        return True
+
+    def _remember_pose(self) -> None:
+        """Adds the vehicle's pose to the driven `trail` (not while backing up along it), which
+        keeps its last `trail_length` metres."""
+        if self._backing_up:
+            if self.trajectory is not None and self.trajectory[0, 3] < 0:
+                return
+            self._backing_up = False  # a new plan took over
+        pose = self.state.pose
+        if self.trail:
+            step_ = math.dist(pose[:2], self.trail[-1][:2])
+            if step_ < 0.05:
+                return
+            self._trail_length += step_
+        self.trail.append(pose)
+        while len(self.trail) > 2 and self._trail_length > self.config.trail_length:
+            first = self.trail.popleft()
+            self._trail_length -= math.dist(first[:2], self.trail[0][:2])
+
+    def back_up(self, distance: float | None = None) -> bool:
+        """Recovery: a trajectory backwards along the driven trail, up to `distance` metres
+        (default `backup_distance`) and as far as the vehicle's footprint stays clear on the
+        map, at `backup_speed`; the way the vehicle came is the one it can surely take back,
+        and a few metres back give the planners room to turn. False (nothing set) when less
+        than `backup_min` of it is clear."""
+        cfg = self.config
+        limit = cfg.backup_distance if distance is None else distance
+        poses = [self.state.pose, *reversed(self.trail)]
+        rows: list[tuple[float, float, float]] = [poses[0]]
+        passed, length, blocked = 0, 0.0, False  # trail poses passed, metres
+        for k in range(1, len(poses)):
+            (x0, y0, h0), (x1, y1, h1) = rows[-1], poses[k]
+            d = math.hypot(x1 - x0, y1 - y0)
+            if d < 1e-6:
+                passed = k
+                continue
+            dh = (h1 - h0 + math.pi) % (2 * math.pi) - math.pi
+            n = max(1, math.ceil(d / 0.1))
+            for i in range(1, n + 1):
+                f = i / n
+                pose = (x0 + f * (x1 - x0), y0 + f * (y1 - y0), h0 + f * dh)
+                if length + d / n > limit or self.tight_planner.collides(
+                    self.grid, pose
+                ):
+                    blocked = True
+                    break
+                rows.append(pose)
+                length += d / n
+            if blocked:
+                break
+            passed = k
+        if length < cfg.backup_min:
+            self._fault("recovery", f"no clear way back along the trail ({length:.1f} m)")
+            return False
+        for _ in range(passed):
+            self.trail.pop()  # the trail now ends where the backing up will
+        self.trail.append(rows[-1])
+        self._trail_length = max(0.0, self._trail_length - length)
+        traj = np.array([(*p, -1.0) for p in rows])
+        self.trajectory = traj
+        self._trajectory_t = self.t
+        self._backing_up = True
+        self.recoveries["back up"] += 1
+        self._fault("recovery", f"backing up {length:.1f} m along the driven trail")
+        self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)
+        self.follower.set_path(traj)
+        return True
 
     def plan(self) -> None:
         """Repairs the global path (D* Lite on the planning grid) and plans the local trajectory
         along it (Hybrid A* on the map)."""
         cfg = self.config
+        self._remember_pose()
         t0 = time.perf_counter()
         start = self.centre_cell()
         changed = self.mapper.refresh_planning(self._keep())
+        cost_cells, costs = self.mapper.refresh_costs()
         try:
             if self.dstar is None:
-                self.dstar = DStarLite(self.mapper.planning, start, self.goal_cell)
+                self.dstar = DStarLite(
+                    self.mapper.planning, start, self.goal_cell, costs=self.mapper.costs
+                )
             else:
                 self.dstar.update(changed)
+                if len(cost_cells):
+                    self.dstar.set_costs(cost_cells, costs)
                 self.dstar.move_start(start)
             plan = self.dstar.plan()
             self.global_path = self._committed(plan.cells, plan.cost, start)
@@ -459,17 +630,13 @@ class NavStack:
             return
         try:
             try:
-                local = self.local_planner.plan_along(
-                    self.grid, self.state.pose, self.global_path, window=cfg.local_window
-                )
+                local = self._search(self.local_planner, "local")
             except NoPathError as e:
                 if e.reason != "start_in_collision":
                     raise
                 # The margin around the vehicle touches an obstacle: plan without it.
-                local = self.tight_planner.plan_along(
-                    self.grid, self.state.pose, self.global_path, window=cfg.local_window
-                )
-            self.trajectory = local.trajectory
+                local = self._search(self.tight_planner, "tight")
+            self.trajectory = local
             self._trajectory_t = self.t
         except NoPathError as e:
             # Keep to the last trajectory while it stays clear; when stopped, try the tight
@@ -484,12 +651,9 @@ class NavStack:
                 ):
                     self._tight_at = self.t  # at most every `tight_retry`: a long search
                     try:
-                        self.trajectory = self.tight_planner.plan_along(
-                            self._unstuck_grid(),
-                            self.state.pose,
-                            self.global_path,
-                            cfg.local_window,
-                        ).trajectory
+                        self.trajectory = self._search(
+                            self.tight_planner, "unstuck", self._unstuck_grid()
+                        )
                         self._trajectory_t = self.t
                     except NoPathError as e2:
                         self._fault("no local plan", f"tight: {e2}")
@@ -498,9 +662,21 @@ class NavStack:
             # plan that backs into it is replaced by one on seen ground only, or none.
             self.trajectory = None
             try:
-                self.trajectory = self.seen_planner.plan_along(
-                    self.grid, self.state.pose, self.global_path, cfg.local_window
-                ).trajectory
+                try:
+                    self.trajectory = self._search(self.seen_planner, "seen")
+                except NoPathError as e:
+                    stopped = abs(self.state.speed) < cfg.stopped_speed
+                    if e.reason != "start_in_collision" and not (
+                        stopped and self.t - self._tight_at >= cfg.tight_retry
+                    ):
+                        raise
+                    # The margin touches an obstacle, or a turn needs more room than the
+                    # search found: the exact footprint and the larger budget, on the map
+                    # freed around the vehicle as for the way out of a tight spot.
+                    self._tight_at = self.t
+                    self.trajectory = self._search(
+                        self.seen_tight_planner, "seen tight", self._unstuck_grid()
+                    )
                 self._trajectory_t = self.t
             except NoPathError as e3:
                 self._local_failed_at = self.t
@@ -512,11 +688,36 @@ class NavStack:
         self.follower.max_speed = self.speed_limit() or self.bicycle.max_speed
         self.follower.set_path(self.trajectory)
 
+    def _search(
+        self, planner: HybridAStar, name: str, grid: OccupancyGrid | None = None
+    ) -> np.ndarray:
+        """`planner.plan_along` from the vehicle's pose along the global path on `grid`
+        (default: the map), recorded in `searches`; the trajectory, or NoPathError."""
+        assert self.global_path is not None
+        try:
+            plan = planner.plan_along(
+                self.grid if grid is None else grid,
+                self.state.pose,
+                self.global_path,
+                window=self.config.local_window,
+            )
+        except NoPathError as e:
+            self._record_search(name, e.reason, planner.last_stats)
+            raise
+        self._record_search(name, "found", plan.stats)
+        return plan.trajectory
+
+    def _record_search(self, name: str, outcome: str, stats: object) -> None:
+        expansions, seconds = getattr(stats, "expansions", 0), getattr(stats, "seconds", 0.0)
+        self.searches.append(Search(round(self.t, 3), name, outcome, expansions, seconds))
+        self.search_counts[(name, outcome)] += 1
+
     def _committed(self, cells: np.ndarray, cost: float, start: tuple[int, int]) -> np.ndarray:
         """The global path to follow: the previous one from the point nearest the vehicle on,
         while it passes within `replan_reach` cells of the vehicle, none of its cells is
-        occupied and it is at most `replan_margin` (a fraction) plus `replan_slack` metres
-        longer than the new plan's `cost`; else the new plan `cells`. Noisy frames keep changing
+        occupied and it costs (on the cost map, as D* Lite counts) at most `replan_margin` (a
+        fraction) plus `replan_slack` metres more than the new plan's `cost`; else the new plan
+        `cells`. Noisy frames keep changing
         the map, and a path that flips between two ways round costs more than either."""
         cfg = self.config
         old = self.global_path
@@ -529,23 +730,27 @@ class NavStack:
         rest = old[k:]
         if (self.mapper.planning.to_array()[rest[:, 1], rest[:, 0]] == OCCUPIED).any():
             return cells
-        s = self.grid.cell_size
-        length = float(np.hypot(*np.diff(rest, axis=0).T).sum()) * s
+        # The old path's cost as the new plan's is counted: each move's length times the
+        # entered cell's multiplier (1 plus its cost-map cost).
+        moves = np.hypot(*np.diff(rest, axis=0).T) * self.grid.cell_size
+        length = float((moves * (1.0 + self.mapper.costs[rest[1:, 1], rest[1:, 0]])).sum())
         if length > cost * (1.0 + cfg.replan_margin) + cfg.replan_slack:
             return cells
         return rest
 
     def _clear_under_vehicle(self) -> None:
-        """The cells under the vehicle's footprint are passable (it stands on them): labels
-        that called them obstacles are overruled, and so is the margin the geometric check grows
-        its hazards by; the hazards themselves are not."""
+        """The cells under the vehicle's footprint are passable and known: it stands on them.
+        Labels that called them obstacles are overruled, and so are the geometric check's
+        hazards there (a noisy frame's spread, or the margin hazards are grown by: the vehicle
+        on a true hazard would have hit it); cells never seen (the camera looks ahead, not
+        down) become free, so that the way the vehicle came counts as seen ground for a plan
+        that backs up along it. A vehicle whose own cells were obstacles could find no plan
+        out (Hybrid A*'s start in collision), and stood still for good."""
         xy = footprint_at(self.state.pose, self._fine_footprint)
         cells = np.unique(self.grid.world_to_cells(xy), axis=0)
         cells = cells[self.grid.contains(cells)]
         values = self.grid.to_array()[cells[:, 1], cells[:, 0]]
-        cells = cells[values == OCCUPIED]
-        if len(cells):
-            cells = cells[~self.mapper.hazard_core[cells[:, 1], cells[:, 0]]]
+        cells = cells[values != FREE]
         if len(cells):
             self.grid.set_cells(cells, FREE)
 
@@ -571,11 +776,14 @@ class NavStack:
         return OccupancyGrid.from_array(cells, self.grid.cell_size, self.grid.origin)
 
     def _reverses_blind(self, trajectory: np.ndarray) -> bool:
-        """Whether the vehicle's back, on any backward row of `trajectory`, is over a cell
-        never observed."""
-        back = trajectory[trajectory[:, 3] < 0]
-        if not len(back):
+        """Whether `trajectory` backs up more than `blind_backup` metres with the vehicle's
+        back over cells never observed (or off the map). A short way back is taken, as ROS
+        navigation's back-up behaviour does: the camera looks ahead, and the cells beside the
+        way the vehicle came, a little behind it, are often never seen."""
+        rows = np.flatnonzero(trajectory[:-1, 3] < 0)
+        if not len(rows):
             return False
+        back = trajectory[rows]
         v = self.vehicle
         c, sn = np.cos(back[:, 2]), np.sin(back[:, 2])
         pts = []
@@ -589,14 +797,16 @@ class NavStack:
                 )
             )
         cells = self.grid.world_to_cells(np.vstack(pts))
-        inside = self.grid.contains(cells)
-        if not inside.all():
-            return True
-        return bool((self.grid.to_array()[cells[:, 1], cells[:, 0]] == UNKNOWN).any())
+        blind = ~self.grid.contains(cells)
+        ok = ~blind
+        blind[ok] = self.grid.to_array()[cells[ok, 1], cells[ok, 0]] == UNKNOWN
+        blind_row = blind.reshape(3, -1).any(axis=0)
+        step = np.hypot(*(trajectory[rows + 1, :2] - back[:, :2]).T)
+        return float(step[blind_row].sum()) > self.config.blind_backup
 
     def _keep_trajectory(self) -> bool:
         """Whether to go on with the current local trajectory instead of planning anew: it is
-        still clear, and either it is a manoeuvre (it changes direction) with more than
+        still clear, and either it is a manoeuvre (it changes direction, or it backs up) with more than
         `manoeuvre_keep_remaining` metres to go, or it is younger than `local_max_age` with
         more than `local_keep_remaining` metres to go.
         Replanning every tick makes a vehicle dither between manoeuvres that each start with a
@@ -609,7 +819,8 @@ class NavStack:
         remaining = (
             float(np.hypot(*np.diff(tr[k:, :2], axis=0).T).sum()) if k < len(tr) - 1 else 0.0
         )
-        if len(np.unique(tr[:, 3])) > 1 and remaining > cfg.manoeuvre_keep_remaining:
+        manoeuvre = len(np.unique(tr[:, 3])) > 1 or self._backing_up
+        if manoeuvre and remaining > cfg.manoeuvre_keep_remaining:
             return True
         return (
             self.t - self._trajectory_t < cfg.local_max_age and remaining > cfg.local_keep_remaining
@@ -627,4 +838,12 @@ class NavStack:
         )
 
 
-__all__ = ["Fault", "NavStack", "PerceptionFault", "SensorFrame", "Sensed", "Snapshot"]
+__all__ = [
+    "Fault",
+    "NavStack",
+    "PerceptionFault",
+    "Search",
+    "SensorFrame",
+    "Sensed",
+    "Snapshot",
+]

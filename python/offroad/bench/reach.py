@@ -2,7 +2,8 @@
 and reasoner, `runs` closed-loop runs that differ by seed (world details and sensor noise); the
 success rate and the mean time to the goal over the successful runs. Runs go through
 `offroad.parallel.run_tasks` (in this process, in worker processes or on a Ray cluster, with the
-same summaries whichever runs them); the table comes out as markdown and JSON."""
+same summaries whichever runs them); the table comes out as markdown and JSON, and every run
+that failed gets its failure report (`offroad.bench.failures`)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from offroad.bench.failures import Failure
+from offroad.files import write_atomic
 from offroad.parallel import run_tasks
 
 SUITE = ("trail-north", "trail-east", "ditch", "bypass-north")
+MAX_SEEDS = 10_000  # seeds one `--seeds` may name
 
 
 @dataclass(frozen=True)
@@ -29,10 +33,43 @@ class RunSummary:
     wall_time: float
     reasoner_calls: int
     faults: int
+    recoveries: dict[str, int]
+    failure: Failure | None  # the failure report, for a run that did not reach its goal
+
+    def record(self) -> dict[str, object]:
+        """The run as JSON-ready numbers (the failure's picture left out: it is a file)."""
+        d = {k: v for k, v in self.__dict__.items() if k != "failure"}
+        if self.failure is not None:
+            d["failure"] = {k: v for k, v in self.failure.__dict__.items() if k != "picture"}
+        return d
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from `0-9`, `40,41,42` or a mix (`0-4,40`): distinct, in the order given."""
+    seeds: list[int] = []
+    seen: set[int] = set()
+    for part in text.split(","):
+        part = part.strip()
+        lo, dash, hi = part.partition("-")
+        try:
+            a, b = (int(lo), int(hi)) if dash else (int(part), int(part))
+            if a < 0 or b < a or b - a >= MAX_SEEDS:
+                raise ValueError
+        except ValueError:
+            raise ValueError(
+                f"seeds: expected non-negative integers and ranges like '0-9' or '40,41,42' "
+                f"(at most {MAX_SEEDS} seeds), got {text!r}"
+            ) from None
+        seeds += [c for c in range(a, b + 1) if c not in seen]
+        seen.update(range(a, b + 1))
+        if len(seeds) > MAX_SEEDS:
+            raise ValueError(f"seeds: expected at most {MAX_SEEDS} seeds, got {text!r}")
+    return seeds
 
 
 def run_one(scenario: str, reasoner: str, seed: int, segmenter: str = "classical") -> RunSummary:
-    """One closed-loop run, no pictures (a worker's job)."""
+    """One closed-loop run, no pictures but a failed run's report (a worker's job)."""
+    from offroad.bench.failures import diagnose
     from offroad.navigation import Navigator
     from offroad.perception.segmenters import make_segmenter
     from offroad.sim.world import build
@@ -51,6 +88,8 @@ def run_one(scenario: str, reasoner: str, seed: int, segmenter: str = "classical
         r.wall_time,
         r.reasoner_calls,
         len(r.faults),
+        dict(r.recoveries),
+        None if r.reached else diagnose(nav, r),
     )
 
 
@@ -66,18 +105,24 @@ def run_suite(
     workers: int | None = None,
     on_done: Callable[[RunSummary], None] | None = None,
     ray: str | None = None,
+    seeds: Sequence[int] | None = None,
 ) -> list[RunSummary]:
-    """Every (scenario, reasoner, seed 0..runs-1) run, sorted by scenario, reasoner and seed: in
-    `workers` processes (default: one per core; 1: in this process), or on the Ray cluster at
-    `ray` (see `offroad.parallel.run_tasks`). `on_done` gets each summary as its run ends."""
+    """Every (scenario, reasoner, seed) run, seeds 0..runs-1 or `seeds`, sorted by scenario,
+    reasoner and seed: in `workers` processes (default: one per core; 1: in this process), or on
+    the Ray cluster at `ray` (see `offroad.parallel.run_tasks`). `on_done` gets each summary as
+    its run ends."""
     from offroad.sim.world import SCENARIOS
 
-    if runs < 1:
-        raise ValueError(f"runs: expected a positive number of runs, got {runs!r}")
+    if seeds is None:
+        if runs < 1:
+            raise ValueError(f"runs: expected a positive number of runs, got {runs!r}")
+        seeds = range(runs)
+    elif not seeds or any(not isinstance(s, int) or s < 0 for s in seeds):
+        raise ValueError(f"seeds: expected non-negative integer seeds, got {list(seeds)!r}")
     for s in scenarios:
         if s not in SCENARIOS:
             raise ValueError(f"scenario: expected one of {', '.join(SCENARIOS)}, got {s!r}")
-    jobs = [(s, r, seed) for s in scenarios for r in reasoners for seed in range(runs)]
+    jobs = [(s, r, seed) for s in scenarios for r in reasoners for seed in seeds]
     done = None if on_done is None else (lambda _i, summary: on_done(summary))
     out = run_tasks(run_job, jobs, workers, ray, done)
     return sorted(out, key=lambda s: (s.scenario, s.reasoner, s.seed))
@@ -100,7 +145,9 @@ def table(summaries: Sequence[RunSummary]) -> list[dict[str, object]]:
                 "mean_time_s": sum(s.sim_time for s in ok) / len(ok) if ok else None,
                 "mean_wall_s": sum(s.wall_time for s in group) / len(group),
                 "mean_reasoner_calls": sum(s.reasoner_calls for s in group) / len(group),
-                "failures": sorted({s.reason for s in group if not s.reached}),
+                "recoveries": sum(sum(s.recoveries.values()) for s in group),
+                "failures": sorted({s.failure.kind for s in group if s.failure is not None}),
+                "failed_seeds": [s.seed for s in group if not s.reached],
             }
         )
     return rows
@@ -108,24 +155,34 @@ def table(summaries: Sequence[RunSummary]) -> list[dict[str, object]]:
 
 def markdown(rows: Sequence[dict[str, object]]) -> str:
     lines = [
-        "| scenario | reasoner | success | mean time to goal (s) | reasoner calls | failures |",
-        "|---|---|---|---|---|---|",
+        "| scenario | reasoner | success | mean time to goal (s) | reasoner calls | recoveries "
+        "| failures |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         t = r["mean_time_s"]
         lines.append(
             f"| {r['scenario']} | {r['reasoner']} | {r['reached']}/{r['runs']} | "
             f"{'-' if t is None else f'{t:.1f}'} | {r['mean_reasoner_calls']:.1f} | "
-            f"{'; '.join(r['failures']) if r['failures'] else '-'} |"  # type: ignore[arg-type]
+            f"{r['recoveries']} | {_failures(r)} |"
         )
     return "\n".join(lines)
 
 
+def _failures(row: dict[str, object]) -> str:
+    kinds, seeds = row["failures"], row["failed_seeds"]
+    if not kinds:
+        return "-"
+    return f"{'; '.join(kinds)} (seeds {', '.join(map(str, seeds))})"  # type: ignore[call-overload, arg-type]
+
+
 def write(rows: Sequence[dict[str, object]], summaries: Sequence[RunSummary], out: Path) -> None:
-    """reach.md and reach.json (the table and every run) into `out`."""
+    """reach.md, reach.json (the table and every run) and the failure report (failures.md and
+    a picture per failed run, `offroad.bench.failures.write`) into `out`."""
+    from offroad.bench import failures
+
     out.mkdir(parents=True, exist_ok=True)
-    (out / "reach.md").write_text(markdown(rows) + "\n")
-    data = {"table": list(rows), "runs": [s.__dict__ for s in summaries]}
-    tmp = out / "reach.json.tmp"
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    tmp.replace(out / "reach.json")
+    write_atomic(out / "reach.md", markdown(rows) + "\n")
+    data = {"table": list(rows), "runs": [s.record() for s in summaries]}
+    write_atomic(out / "reach.json", json.dumps(data, indent=2) + "\n")
+    failures.write([s.failure for s in summaries if s.failure is not None], out)

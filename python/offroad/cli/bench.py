@@ -190,7 +190,17 @@ def bench_sam2(
 
 @app.command("reach")
 def bench_reach(
-    runs: Annotated[int, typer.Option(min=1, help="Runs (seeds) per scenario and reasoner.")] = 5,
+    runs: Annotated[
+        int | None,
+        typer.Option(min=1, help="Runs per scenario and reasoner: seeds 0 to RUNS-1 [default: 5]."),
+    ] = None,
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            metavar="SEEDS",
+            help="The seeds to run instead, e.g. '0-9' or '40,41,42' (not with --runs).",
+        ),
+    ] = None,
     reasoner: Annotated[
         list[str] | None, typer.Option(help="Reasoner specs to compare (repeatable).")
     ] = None,
@@ -209,25 +219,38 @@ def bench_reach(
             "one here). Needs pip install offroad[ray] (and offroad on the cluster's nodes).",
         ),
     ] = None,
-    out: Annotated[Path, typer.Option(help="Folder for reach.md and reach.json.")] = Path(
-        "out/reach"
-    ),
+    out: Annotated[
+        Path,
+        typer.Option(help="Folder for reach.md, reach.json and the failure report."),
+    ] = Path("out/reach"),
 ) -> None:
-    """The paper's reachability table: success rate and mean time per start and goal."""
-    from offroad.bench.reach import SUITE, markdown, run_suite, table, write
+    """The paper's reachability table: success rate and mean time per start and goal; every
+    run that fails gets a report (why, where, the last plans and searches, a picture) in
+    OUT/failures.md."""
+    from offroad.bench.reach import SUITE, markdown, parse_seeds, run_suite, table, write
     from offroad.parallel import TaskError
 
+    if runs is not None and seeds is not None:
+        fail("--runs, --seeds: give one of them")
+    with user_errors(ValueError, prefix="error: "):
+        chosen = parse_seeds(seeds) if seeds is not None else list(range(runs or 5))
     scenarios = scenario or list(SUITE)
     reasoners = reasoner or ["oracle"]
-    say(tables.reach_plan(len(scenarios) * len(reasoners) * runs, workers, ray))
+    say(tables.reach_plan(len(scenarios) * len(reasoners) * len(chosen), workers, ray))
     with (
         user_errors(ValueError, ImportError, ConnectionError, prefix="error: "),
         user_errors(TaskError, prefix="error: ", code=1),
     ):
-        summaries = run_suite(scenarios, reasoners, runs, workers, print_run, ray=ray)
+        summaries = run_suite(
+            scenarios, reasoners, workers=workers, on_done=print_run, ray=ray, seeds=chosen
+        )
     rows = table(summaries)
-    write(rows, summaries, out)
-    say(markdown(rows), f"wrote {out / 'reach.md'} and {out / 'reach.json'}")
+    with user_errors(OSError, prefix="error: "):
+        write(rows, summaries, out)
+    say(
+        markdown(rows),
+        f"wrote {out / 'reach.md'}, {out / 'reach.json'} and {out / 'failures.md'}",
+    )
 
 
 def print_run(s: RunSummary) -> None:

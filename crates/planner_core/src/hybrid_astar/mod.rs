@@ -101,6 +101,8 @@ pub struct HybridAStar {
     /// Dijkstra scratch: blocked or finished cells, and the three buckets.
     done: Vec<u8>,
     buckets: [Vec<u32>; 3],
+    /// The work of the last query, found or not (see [`HybridAStar::last_stats`]).
+    last: LocalStats,
 }
 
 impl HybridAStar {
@@ -117,6 +119,7 @@ impl HybridAStar {
             obstacle_heuristic: Vec::new(),
             done: Vec::new(),
             buckets: Default::default(),
+            last: LocalStats::default(),
         })
     }
 
@@ -125,6 +128,12 @@ impl HybridAStar {
     }
     pub fn options(&self) -> HybridOptions {
         self.options
+    }
+
+    /// The work of the last `plan` or `plan_along`, whether it found a path or not: a failed
+    /// search's expansions and seconds say whether it ran out of budget or of space.
+    pub fn last_stats(&self) -> LocalStats {
+        self.last
     }
 
     /// Whether the footprint at `pose` meets an obstacle of `grid` (outside the grid counts
@@ -152,6 +161,7 @@ impl HybridAStar {
         goal: [f64; 3],
     ) -> Result<LocalPlan> {
         let started = Instant::now();
+        self.last = LocalStats::default();
         check_pose(start, "start")?;
         check_pose(goal, "goal")?;
         inside(grid, start, "start")?;
@@ -181,6 +191,7 @@ impl HybridAStar {
         window: f64,
     ) -> Result<LocalPlan> {
         let started = Instant::now();
+        self.last = LocalStats::default();
         check_pose(pose, "pose")?;
         inside(grid, pose, "pose")?;
         check(
@@ -196,7 +207,9 @@ impl HybridAStar {
         let win = Window::around(grid, [pose[0] - h, pose[1] - h], [pose[0] + h, pose[1] + h])
             .ok_or_else(|| Error::invalid("pose", "a pose inside the grid", fmt_pose(pose)))?;
         let map = ObstacleMap::new(grid, win, self.options.unknown_is_obstacle)?;
-        let goal = self.local_goal(grid, &map, pose, path)?;
+        let goal = self.local_goal(grid, &map, pose, path).inspect_err(|_| {
+            self.last.seconds = started.elapsed().as_secs_f64();
+        })?;
         self.search(&map, pose, goal, started)
     }
 

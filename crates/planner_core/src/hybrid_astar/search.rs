@@ -64,8 +64,23 @@ pub(super) struct Query<'a> {
 
 impl HybridAStar {
     /// Searches `map` from pose `start` to pose `goal`; `started` is when the call began, for
-    /// the time limit and the stats.
+    /// the time limit and the stats, which are kept as `last` whether a path is found or not.
     pub(super) fn search(
+        &mut self,
+        map: &ObstacleMap,
+        start: [f64; 3],
+        goal: [f64; 3],
+        started: Instant,
+    ) -> Result<LocalPlan> {
+        let found = self.run_search(map, start, goal, started);
+        match &found {
+            Ok(plan) => self.last = plan.stats,
+            Err(_) => self.last.seconds = started.elapsed().as_secs_f64(),
+        }
+        found
+    }
+
+    fn run_search(
         &mut self,
         map: &ObstacleMap,
         start: [f64; 3],
@@ -119,6 +134,7 @@ impl HybridAStar {
         }
         let h0 = self.heuristic(&q, start);
         if !h0.is_finite() {
+            self.last = stats;
             return Err(fail(NoPathReason::Unreachable));
         }
         self.nodes.clear();
@@ -151,6 +167,7 @@ impl HybridAStar {
                     && stats.expansions.is_multiple_of(64)
                     && started.elapsed().as_secs_f64() > o.time_limit)
             {
+                self.last = stats;
                 return Err(fail(NoPathReason::BudgetExhausted));
             }
             if self.reached(&q, node.pose) {
@@ -215,6 +232,7 @@ impl HybridAStar {
                 }
             }
         }
+        self.last = stats;
         Err(fail(NoPathReason::Unreachable))
     }
 

@@ -1,0 +1,164 @@
+"""Recovery behaviours on hand-made maps: a dead-end trail the vehicle must back out of, and a
+trail it must turn round in. The worlds are drawn by hand (walls as hazards) and sensed
+perfectly within a few metres of the vehicle, so what is tested is planning and recovery, not
+perception: `KnownMap` replaces the camera tick with that sensing, then plans as the stack
+always does."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from offroad.config import NavConfig
+from offroad.navigation import Navigator, RunResult
+from offroad.perception.segmenters import make_segmenter
+from offroad.planner import FREE, OCCUPIED
+from offroad.sim.world import WORLD_ORIGIN, WORLD_SIZE, Obstacles, Scenario, Terrain, World
+from offroad.vlm.specs import make_reasoner
+
+RES = 0.2
+N = int(round(WORLD_SIZE / RES))
+SENSE = 9.0  # metres the hand-made sensor sees around the vehicle
+
+
+def world_of(free: np.ndarray) -> World:
+    """A flat world whose hazards are everywhere `free` ((N, N) bool, rows north) is not."""
+    empty = np.zeros((0, 3))
+    obstacles = Obstacles(empty, empty, np.zeros(0), empty, np.zeros(0), np.zeros(0), np.zeros(0))
+    return World(
+        np.zeros((N, N), np.float32),
+        np.full((N, N), Terrain.DIRT, np.uint8),
+        ~free,
+        obstacles,
+        {},
+        0,
+        RES,
+        WORLD_ORIGIN,
+        0.0,
+    )
+
+
+def box(free: np.ndarray, x0: float, x1: float, y0: float, y1: float, value: bool) -> None:
+    """Sets the samples whose centres lie in [x0, x1] x [y0, y1] (metres) to `value`."""
+    c = WORLD_ORIGIN[0] + (np.arange(N) + 0.5) * RES
+    cols = (c >= x0) & (c <= x1)
+    rows = (c >= y0) & (c <= y1)
+    free[np.ix_(rows, cols)] = value
+
+
+class KnownMap(Navigator):
+    """The closed loop with perfect sensing within `SENSE` metres instead of the camera."""
+
+    def perceive(self) -> None:
+        self.perception_ticks += 1
+        g = self.grid
+        h, w = g.shape
+        cx, cy = self.state.x, self.state.y
+        r = int(SENSE / RES)
+        ix0, iy0 = g.world_to_cells(np.array([[cx - SENSE, cy - SENSE]]))[0]
+        ixs = np.arange(max(0, ix0), min(w, ix0 + 2 * r + 1))
+        iys = np.arange(max(0, iy0), min(h, iy0 + 2 * r + 1))
+        gx, gy = np.meshgrid(ixs, iys)
+        cells = np.column_stack([gx.ravel(), gy.ravel()])
+        xy = g.cells_to_world(cells)
+        near = np.hypot(xy[:, 0] - cx, xy[:, 1] - cy) <= SENSE
+        cells, xy = cells[near], xy[near]
+        wall = self.world.hazard_at(xy[:, 0], xy[:, 1])
+        g.set_cells(cells[~wall], FREE)
+        g.set_cells(cells[wall], OCCUPIED)
+        self.mapper.hazard_core[cells[wall, 1], cells[wall, 0]] = True
+        self.mapper.hazard[cells[wall, 1], cells[wall, 0]] = True
+        self.frames_mapped += 1
+        self.fault_since = None  # perception never fails here
+        self.plan()
+
+
+def drive(world: World, start: tuple[float, float, float], goal: tuple[float, float]) -> tuple[
+    KnownMap, RunResult
+]:
+    scen = Scenario("hand-made", start, (*goal, 0.0))
+    nav = KnownMap(
+        world,
+        scen,
+        make_segmenter("classical"),
+        make_reasoner("oracle"),
+        config=NavConfig(max_time=150.0, geometry=False),
+    )
+    return nav, nav.run()
+
+
+def reversed_metres(result: RunResult) -> float:
+    """Metres driven backwards (speed below zero)."""
+    tr = result.track
+    step = np.hypot(np.diff(tr[:, 1]), np.diff(tr[:, 2]))
+    return float(step[tr[1:, 4] < -0.05].sum())
+
+
+def test_backs_out_of_a_dead_end_trail() -> None:
+    # A block of solid ground with a 4 m trail into it from the south that ends blind; the goal
+    # lies north of the block, so the way is back out of the trail and round the block.
+    free = np.ones((N, N), bool)
+    box(free, 48.0, 72.0, 20.0, 52.0, False)
+    box(free, 58.0, 62.0, 19.0, 46.0, True)
+    world = world_of(free)
+    nav, r = drive(world, (60.0, 8.0, math.pi / 2), (60.0, 60.0))
+    assert r.reached, f"{r.reason}; recoveries {r.recoveries}; searches {r.search_counts}"
+    assert reversed_metres(r) > 3.0  # it backed out of the trail rather than through a wall
+    assert nav.track[-1][2] > 52.0
+    entered = r.track[:, 2].max()
+    assert entered > 30.0  # it did go into the trail first (the dead end was not yet seen)
+
+
+def test_turns_round_in_a_trail() -> None:
+    # A 6 m trail (a 4 m track and its verges) running north through solid ground; the vehicle
+    # faces north and the goal lies 25 m south: it must turn round within the trail.
+    free = np.zeros((N, N), bool)
+    box(free, 57.0, 63.0, 0.0, 110.0, True)
+    world = world_of(free)
+    nav, r = drive(world, (60.0, 60.0, math.pi / 2), (60.0, 35.0))
+    assert r.reached, f"{r.reason}; recoveries {r.recoveries}; searches {r.search_counts}"
+    heading = r.track[-1, 3]
+    assert math.cos(heading - (-math.pi / 2)) > 0.9  # it drove south, facing south
+    assert reversed_metres(r) > 0.3  # a manoeuvre with reverse: no room for a U-turn
+
+
+@pytest.mark.parametrize("length", [0.0, 0.5])
+def test_backing_up_needs_a_clear_trail(length: float) -> None:
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    if length:
+        nav.trail.append((60.0 - length, 60.0, 0.0))
+    assert not nav.back_up()
+    assert nav.recoveries["back up"] == 0
+    assert nav.faults[-1].kind == "recovery"
+
+
+def test_backing_up_follows_the_trail_and_stops_short_of_a_wall() -> None:
+    free = np.ones((N, N), bool)
+    box(free, 50.0, 53.0, 55.0, 65.0, False)  # a wall 5 m behind the vehicle's rear
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav.perceive()
+    for x in np.arange(50.0, 60.0, 0.8):
+        nav.trail.append((float(x), 60.0, 0.0))
+    nav.trail.append(nav.state.pose)
+    assert nav.back_up()
+    tr = nav.trajectory
+    assert tr is not None and (tr[:, 3] == -1).all()
+    length = float(np.hypot(*np.diff(tr[:, :2], axis=0).T).sum())
+    assert length == pytest.approx(nav.config.backup_distance, abs=0.15)
+    assert np.allclose(tr[:, 1], 60.0) and (np.diff(tr[:, 0]) < 0).all()
+    assert nav.recoveries["back up"] == 1
+    # The trail now ends where the backing up does; the next one goes on from there and stops
+    # short of the wall (its rear overhang clear of x = 53).
+    nav.state = nav.state.__class__(*tuple(tr[-1, :3]), speed=0.0, steer=0.0)
+    assert nav.back_up()
+    tr2 = nav.trajectory
+    assert tr2 is not None
+    assert tr2[-1, 0] - nav.vehicle.rear_overhang > 53.0
+    assert not any(nav.tight_planner.collides(nav.grid, p[:3]) for p in tr2)
