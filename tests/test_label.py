@@ -321,7 +321,6 @@ def served(tmp_path: Path) -> Iterator[tuple[LabelServer, Path]]:
         yield server, root
 
 
-
 def post(server: LabelServer, path: str, obj: object) -> tuple[int, dict]:
     status, _, data = request(
         server, "POST", path, json.dumps(obj).encode(), {"Content-Type": "application/json"}

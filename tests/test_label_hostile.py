@@ -32,7 +32,6 @@ def served(tmp_path: Path) -> Iterator[tuple[LabelServer, Path]]:
         yield server, root
 
 
-
 def test_hostile_bodies_and_paths_get_a_4xx_naming_the_problem(
     served: tuple[LabelServer, Path],
 ) -> None:

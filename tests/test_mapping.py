@@ -115,6 +115,60 @@ def test_the_cost_layer_decays_from_obstacles_and_reports_changes() -> None:
             replace(layer, **bad)
 
 
+def test_refreshes_compute_only_what_changed_and_equal_a_full_recompute() -> None:
+    rng = np.random.default_rng(3)
+    grid = OccupancyGrid(120, 90, 0.2)
+    layer = Inflation(weight=2.0, decay=1.5, reach=2.5)
+    m = Mapper(grid, 0.8, None, map_range=100.0, inflation=layer)
+    values = np.full((90, 120), UNKNOWN, np.uint8)
+    for step in range(25):
+        # A patch of changes somewhere (a frame near the vehicle), and a kept disc that moves.
+        x, y = rng.integers(0, 110), rng.integers(0, 80)
+        patch = rng.choice([FREE, OCCUPIED, UNKNOWN], size=(10, 10), p=[0.7, 0.2, 0.1])
+        values[y : y + 10, x : x + 10] = patch
+        ys, xs = np.nonzero(np.ones((10, 10), bool))
+        for v in (FREE, OCCUPIED, UNKNOWN):
+            sel = patch[ys, xs] == v
+            grid.set_cells(np.column_stack([xs[sel] + x, ys[sel] + y]), int(v))
+        keep = [(int(rng.integers(0, 120)), int(rng.integers(0, 90))), (5, 5)]
+        before = m.planning.to_array()
+        changed = m.refresh_planning(keep)
+        want = inflated(grid, 0.8, keep).to_array()
+        assert np.array_equal(m.planning.to_array(), want), step
+        assert {tuple(c) for c in changed.tolist()} == {
+            (ix, iy) for iy, ix in np.argwhere(want != before)
+        }
+        old_costs = m.costs.copy()
+        cells, costs = m.refresh_costs()
+        full = layer.costs(grid, 0.8)
+        assert np.array_equal(m.costs, full), step
+        assert {tuple(c) for c in cells.tolist()} == {
+            (ix, iy) for iy, ix in np.argwhere(full != old_costs)
+        }
+        assert np.array_equal(costs, full[cells[:, 1], cells[:, 0]])
+    assert len(m.refresh_planning(keep)) == 0 and len(m.refresh_costs()[0]) == 0
+
+
+def test_hazards_judged_near_each_frame_equal_a_whole_grid_check() -> None:
+    from offroad.sim.camera import Camera, CameraParams
+    from offroad.sim.world import build
+
+    world, scen = build("ditch-near", 0)
+    camera = Camera(CameraParams())
+    grid = OccupancyGrid(600, 600, 0.2)
+    m = Mapper(grid, 0.8, CHECK, NAV.map_range, NAV.obstacle_range)
+    x, y, h = scen.start
+    for k in range(4):  # drive up to the ditch, a frame every 2 m
+        pose = (x + 2.0 * k * np.cos(h), y + 2.0 * k * np.sin(h), h)
+        frame = camera.render(world, pose, k)
+        m.add_frame(frame.points, frame.drivable, pose[:2])
+        assert np.array_equal(m.hazard_core, CHECK.hazards(grid, grow=False)), k
+        assert np.array_equal(m.hazard, CHECK.hazards(grid)), k
+        assert m.hazard_cells == int(m.hazard.sum()) > 0
+        occupied = grid.to_array() == OCCUPIED
+        assert occupied[m.hazard].all()
+
+
 def test_bad_arguments() -> None:
     with pytest.raises(ValueError, match="^max_step"):
         replace(CHECK, max_step=0.0)
@@ -132,3 +186,18 @@ def test_bad_arguments() -> None:
         m.add_frame(np.zeros((4, 3), np.float32), np.ones(4, bool), (0.0, 0.0))
     with pytest.raises(ValueError, match="^drivable"):
         m.add_frame(np.zeros((2, 2, 3), np.float32), np.ones((2, 3), bool), (0.0, 0.0))
+    with pytest.raises(ValueError, match="^judged"):
+        pts = np.zeros((2, 2, 3), np.float32)
+        m.add_frame(pts, np.ones((2, 2), bool), (0.0, 0.0), np.ones((3, 2), bool))
+
+
+def test_pixels_not_judged_add_nothing() -> None:
+    grid = OccupancyGrid(40, 40, 0.2)
+    m = Mapper(grid, 0.0, None, map_range=100.0)
+    pts, drivable = ground()
+    judged = np.zeros(drivable.shape, bool)
+    judged[:, :50] = True  # the left half of the image only
+    m.add_frame(pts, drivable, (0.0, 0.0), judged)
+    known = grid.to_array() != UNKNOWN
+    xs = grid.cells_to_world(np.argwhere(known)[:, ::-1])[:, 0]
+    assert known.any() and xs.max() < 1.0 + 0.05 * 50 + 0.2

@@ -114,9 +114,7 @@ class Forgetful(FlowPropagator):
 
 def asking_every_tick(nav: Navigator) -> Navigator:
     """`nav` with a tracker that asks the reasoner on every tick."""
-    nav.tracker = nav._new_tracker(
-        Forgetful(nav.segmenter, work_width=nav.config.track_flow_width)
-    )
+    nav.tracker = nav._new_tracker(Forgetful(nav.segmenter, work_width=nav.config.track_flow_width))
     return nav
 
 
@@ -256,6 +254,7 @@ def configured(stack: NavStack) -> dict[str, object]:
         stack.tight_planner,
         stack.seen_planner,
         stack.seen_tight_planner,
+        stack.forward_planner,
     )
     distances = {p.options["obstacle_distance"] for p in planners}
     weights = {p.options["obstacle_weight"] for p in planners}

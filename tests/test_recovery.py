@@ -75,9 +75,9 @@ class KnownMap(Navigator):
         self.plan()
 
 
-def drive(world: World, start: tuple[float, float, float], goal: tuple[float, float]) -> tuple[
-    KnownMap, RunResult
-]:
+def drive(
+    world: World, start: tuple[float, float, float], goal: tuple[float, float]
+) -> tuple[KnownMap, RunResult]:
     scen = Scenario("hand-made", start, (*goal, 0.0))
     nav = KnownMap(
         world,
@@ -162,3 +162,20 @@ def test_backing_up_follows_the_trail_and_stops_short_of_a_wall() -> None:
     assert tr2 is not None
     assert tr2[-1, 0] - nav.vehicle.rear_overhang > 53.0
     assert not any(nav.tight_planner.collides(nav.grid, p[:3]) for p in tr2)
+
+
+def test_forgetting_labels_asks_the_reasoner_again() -> None:
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    assert not nav.forget_labels()  # nothing to forget: nothing done
+    nav.grid.set_cells(np.array([(310, 300), (311, 300)]), OCCUPIED)  # label obstacles, 2 m on
+    old = nav.tracker
+    old.frames = 5  # as if it had tracked five frames
+    assert nav.forget_labels()
+    assert nav.tracker is not old and nav.tracker.frames == 0  # the next tick asks afresh
+    assert nav.recoveries["forget labels"] == 1
+    assert (nav.grid.to_array()[300, 310:312] != OCCUPIED).all()
+    assert "asking the reasoner again" in nav.faults[-1].message
+

@@ -312,7 +312,6 @@ class HybridAStar:
 def cluttered_window(
     seed: int, vehicle: VehicleParams | None = None
 ) -> tuple[OccupancyGrid, tuple[float, float, float], tuple[float, float, float]]: ...
-
 def felzenszwalb(
     image: npt.NDArray[np.float64], scale: float, min_size: int
 ) -> npt.NDArray[np.int32]:

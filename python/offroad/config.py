@@ -83,6 +83,7 @@ class NavConfig:
     hazard_spread: float = 0.3  # metres between a cell's lowest and highest point: a wall
     hazard_min_points: int = 2  # cells with fewer points are not judged by the geometric check
     hazard_grow: int = 2  # cells: the geometric check's hazards are grown by this many each way
+    unknown_cost: float = 1.0  # D* Lite's multiplier for cells never seen (1: optimistic)
     cost_weight: float = 2.0  # D* Lite's cost map: extra cost per metre beside obstacles...
     cost_decay: float = 1.5  # 1/m: ... falling off this fast with distance ...
     cost_reach: float = 2.5  # metres: ... to nothing this far beyond the grown obstacles
@@ -153,6 +154,7 @@ class NavConfig:
             "backup_min",
             "backup_speed",
             "backup_follow",
+            "unknown_cost",
             "trail_length",
             "blind_backup",
             "obstacle_distance",

@@ -29,21 +29,56 @@ def inflated(
     if not (isinstance(radius, int | float) and math.isfinite(radius) and radius >= 0):
         raise ValueError(f"radius: expected a non-negative number of metres, got {radius!r}")
     cells = grid.to_array()
-    k = math.floor(radius / grid.cell_size)
-    if k > 0:
-        yy, xx = np.mgrid[-k : k + 1, -k : k + 1]
-        disc = ((xx**2 + yy**2) * grid.cell_size**2 <= radius**2 + 1e-12).astype(np.uint8)
-        grown = cv2.dilate((cells == OCCUPIED).astype(np.uint8), disc, borderValue=0) > 0
-        out = np.where(grown, OCCUPIED, cells).astype(np.uint8)
-    else:
-        out = cells.copy()
-    h, w = cells.shape
+    out = _grown(cells, radius, grid.cell_size)
+    for ix, iy in _cells_inside(keep, cells.shape):
+        out[iy, ix] = cells[iy, ix]
+    return OccupancyGrid.from_array(out, grid.cell_size, grid.origin, update=grid.update)
+
+
+def _grown(cells: np.ndarray, radius: float, cell_size: float) -> np.ndarray:
+    """`cells` (values) with every cell within `radius` metres of an OCCUPIED one OCCUPIED."""
+    k = math.floor(radius / cell_size)
+    if k <= 0:
+        return cells.copy()
+    yy, xx = np.mgrid[-k : k + 1, -k : k + 1]
+    disc = ((xx**2 + yy**2) * cell_size**2 <= radius**2 + 1e-12).astype(np.uint8)
+    grown = cv2.dilate((cells == OCCUPIED).astype(np.uint8), disc, borderValue=0) > 0
+    return np.where(grown, OCCUPIED, cells).astype(np.uint8)
+
+
+def _cells_inside(keep: Iterable[Iterable[int]], shape: tuple[int, ...]) -> list[tuple[int, int]]:
+    """`keep` as (ix, iy) pairs, each inside a grid of `shape` (H, W), else a ValueError."""
+    h, w = shape
+    out = []
     for cell in keep:
         ix, iy = (int(v) for v in cell)
         if not (0 <= ix < w and 0 <= iy < h):
             raise ValueError(f"keep: cell ({ix}, {iy}) is outside the {w} x {h} grid")
-        out[iy, ix] = cells[iy, ix]
-    return OccupancyGrid.from_array(out, grid.cell_size, grid.origin, update=grid.update)
+        out.append((ix, iy))
+    return out
+
+
+def _changed_box(
+    a: np.ndarray | None, b: np.ndarray, extra: Iterable[tuple[int, int]] = ()
+) -> tuple[int, int, int, int] | None:
+    """The box (y0, y1, x0, x1), ends excluded, of the cells where `a` and `b` differ (all of
+    `b` when `a` is None) and of the `extra` cells (ix, iy); None when there are none."""
+    if a is None:
+        return 0, b.shape[0], 0, b.shape[1]
+    diff = a != b
+    rows, cols = np.flatnonzero(diff.any(axis=1)), np.flatnonzero(diff.any(axis=0))
+    ys = [*rows[:1], *rows[-1:]] + [iy for _, iy in extra]
+    xs = [*cols[:1], *cols[-1:]] + [ix for ix, _ in extra]
+    if not ys:
+        return None
+    return min(ys), max(ys) + 1, min(xs), max(xs) + 1
+
+
+def _grow_box(
+    box: tuple[int, int, int, int], by: int, shape: tuple[int, ...]
+) -> tuple[int, int, int, int]:
+    y0, y1, x0, x1 = box
+    return max(0, y0 - by), min(shape[0], y1 + by), max(0, x0 - by), min(shape[1], x1 + by)
 
 
 @dataclass(frozen=True)
@@ -69,12 +104,18 @@ class Inflation:
         """(H, W) float32 costs of `grid`'s cells for obstacles grown by `radius` metres (the
         grown cells and the obstacles themselves get the full `weight`: they are not entered
         anyway)."""
-        cells = grid.to_array()
+        return self.costs_of(grid.to_array(), radius, grid.cell_size)
+
+    def costs_of(self, cells: np.ndarray, radius: float, cell_size: float) -> np.ndarray:
+        """`costs` of an array of cell values (a grid's, or a window of one)."""
         h, w = cells.shape
         if self.weight == 0 or not (cells == OCCUPIED).any():
             return np.zeros((h, w), np.float32)
         clear = (cells != OCCUPIED).astype(np.uint8)
-        d = cv2.distanceTransform(clear, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) * grid.cell_size
+        # Cells lie whole cells apart: the squared distance is an integer, and rounding it makes
+        # the result the same whatever window of the grid it is computed on.
+        d = cv2.distanceTransform(clear, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        d = np.sqrt(np.rint(d.astype(np.float64) ** 2)) * cell_size
         beyond = np.maximum(d - radius, 0.0)
         out = self.weight * np.exp(-self.decay * beyond)
         out[beyond > self.reach] = 0.0
@@ -110,6 +151,13 @@ class GeometryCheck:
         """The hazard cells of `grid`, as an (H, W) bool array indexed [iy, ix] (grown by
         `self.grow` cells unless `grow` is False)."""
         lo, hi, count = grid.height_stats()
+        hazard = self.hazards_of(lo, hi, count)
+        return self.grown(hazard) if grow else hazard
+
+    def hazards_of(self, lo: np.ndarray, hi: np.ndarray, count: np.ndarray) -> np.ndarray:
+        """The (ungrown) hazards of per-cell height statistics (a grid's `height_stats()`, or
+        a window of them: a cell's verdict needs its 8 neighbours, so a window's border cells
+        are judged without the ones outside it)."""
         seen = count >= self.min_points
         spread = seen & (np.nan_to_num(hi - lo) > self.max_spread)
         ring = np.ones((3, 3), np.uint8)
@@ -117,8 +165,7 @@ class GeometryCheck:
         down = cv2.erode(np.where(seen, lo, np.inf).astype(np.float32), ring)
         with np.errstate(invalid="ignore"):
             step = seen & ((up - lo > self.max_step) | (lo - down > self.max_step))
-        hazard = spread | step
-        return self.grown(hazard) if grow else hazard
+        return spread | step
 
     def grown(self, hazard: np.ndarray) -> np.ndarray:
         """`hazard` grown by `grow` cells each way: a step is seen from one side, and its unseen
@@ -172,6 +219,11 @@ class Mapper:
         self.planning = inflated(grid, inflate)
         self.inflation = inflation
         self.costs = np.zeros(grid.shape, np.float32)
+        # The map as the last refreshes saw it (and the kept cells then): what changed since
+        # bounds what they compute again.
+        self._planned_from: np.ndarray | None = None
+        self._planned_keep: list[tuple[int, int]] = []
+        self._costed_from: np.ndarray | None = None
         # The geometric check's hazards as of the last frame (height evidence changes only
         # with frames), grown and not, (H, W) bool; and how many cells the grown ones cover.
         self.hazard = np.zeros(grid.shape, bool)
@@ -180,13 +232,31 @@ class Mapper:
 
     def refresh_planning(self, keep: Iterable[Iterable[int]] = ()) -> np.ndarray:
         """Brings the planning grid up to date with the map (and `keep`); returns the cells
-        whose value changed, (M, 2) int64 (ix, iy)."""
-        want = inflated(self.grid, self.inflate, keep).to_array()
-        have = self.planning.to_array()
+        whose value changed, (M, 2) int64 (ix, iy). Only the box the map (or `keep`) changed
+        in since the last refresh, grown by the inflation radius, is computed again: a frame
+        changes the map near the vehicle only. The result is `inflated(grid, inflate, keep)`'s
+        (`tests/test_mapping.py` checks it)."""
+        cells = self.grid.to_array()
+        kept = _cells_inside(keep, cells.shape)
+        moved = set(kept) ^ set(self._planned_keep)
+        box = _changed_box(self._planned_from, cells, moved)
+        self._planned_from, self._planned_keep = cells, kept
+        if box is None:
+            return np.zeros((0, 2), np.int64)
+        k = math.floor(self.inflate / self.grid.cell_size) + 1
+        oy0, oy1, ox0, ox1 = out = _grow_box(box, k, cells.shape)
+        iy0, iy1, ix0, ix1 = _grow_box(out, k, cells.shape)
+        grown = _grown(cells[iy0:iy1, ix0:ix1], self.inflate, self.grid.cell_size)
+        want = grown[oy0 - iy0 : oy1 - iy0, ox0 - ix0 : ox1 - ix0]
+        for ix, iy in kept:
+            if oy0 <= iy < oy1 and ox0 <= ix < ox1:
+                want[iy - oy0, ix - ox0] = cells[iy, ix]
+        have = self.planning.to_array()[oy0:oy1, ox0:ox1]
         changed = []
         for value in np.unique(want[want != have]):
-            iy, ix = np.nonzero((want != have) & (want == value))
-            changed.append(self.planning.set_cells(np.column_stack([ix, iy]), int(value)))
+            ys, xs = np.nonzero((want != have) & (want == value))
+            cells_ = np.column_stack([xs + ox0, ys + oy0])
+            changed.append(self.planning.set_cells(cells_, int(value)))
         if not changed:
             return np.zeros((0, 2), np.int64)
         return np.concatenate(changed)
@@ -197,37 +267,97 @@ class Mapper:
         `inflation`)."""
         if self.inflation is None:
             return np.zeros((0, 2), np.int64), np.zeros(0, np.float32)
-        want = self.inflation.costs(self.grid, self.inflate)
-        iy, ix = np.nonzero(want != self.costs)
-        self.costs = want
-        return np.column_stack([ix, iy]).astype(np.int64), want[iy, ix]
+        cells = self.grid.to_array()
+        box = _changed_box(self._costed_from, cells)
+        self._costed_from = cells
+        if box is None:
+            return np.zeros((0, 2), np.int64), np.zeros(0, np.float32)
+        # A cell's cost depends on the obstacles within the inflation's reach of it.
+        k = math.ceil((self.inflate + self.inflation.reach) / self.grid.cell_size) + 2
+        oy0, oy1, ox0, ox1 = out = _grow_box(box, k, cells.shape)
+        iy0, iy1, ix0, ix1 = _grow_box(out, k, cells.shape)
+        window = self.inflation.costs_of(cells[iy0:iy1, ix0:ix1], self.inflate, self.grid.cell_size)
+        want = window[oy0 - iy0 : oy1 - iy0, ox0 - ix0 : ox1 - ix0]
+        have = self.costs[oy0:oy1, ox0:ox1]
+        iy, ix = np.nonzero(want != have)
+        values = want[iy, ix]
+        have[iy, ix] = values
+        return np.column_stack([ix + ox0, iy + oy0]).astype(np.int64), values
 
     def add_frame(
-        self, points: np.ndarray, drivable: np.ndarray, origin: tuple[float, float]
+        self,
+        points: np.ndarray,
+        drivable: np.ndarray,
+        origin: tuple[float, float],
+        judged: np.ndarray | None = None,
     ) -> MapUpdate:
         """Voxelises a frame's pixel-aligned `points` ((H, W, 3) map frame, NaN where none)
-        labelled by the `drivable` mask ((H, W) bool), keeping the drivable points within
+        labelled by the `drivable` mask ((H, W) bool), but for the pixels `judged` ((H, W)
+        bool, if given) leaves out (no evidence: no mask was judged there), keeping the
+        drivable points within
         `map_range` of `origin` (the camera's x, y) and the others within `obstacle_range` (as
         ROS costmaps do: far labels are the least reliable, and a false obstacle ahead costs a
         detour, while a real one is seen again nearer); marks the geometric check's hazards
         occupied. The planning grid is left to `refresh_planning`."""
         if points.ndim != 3 or points.shape[2] != 3:
             raise ValueError(f"points: expected an (H, W, 3) array, got shape {points.shape}")
-        if drivable.shape != points.shape[:2]:
-            raise ValueError(
-                f"drivable: expected a mask of shape {points.shape[:2]}, got {drivable.shape}"
-            )
+        for arg, mask in (("drivable", drivable), ("judged", judged)):
+            if mask is not None and mask.shape != points.shape[:2]:
+                raise ValueError(
+                    f"{arg}: expected a mask of shape {points.shape[:2]}, got {mask.shape}"
+                )
         flat = points.reshape(-1, 3).astype(np.float32, copy=True)
         labels = (~drivable.reshape(-1)).astype(np.uint8)
-        r = np.hypot(flat[:, 0] - origin[0], flat[:, 1] - origin[1])
-        flat[(r > self.map_range) | ((r > self.obstacle_range) & (labels == 1))] = np.nan
+        dx, dy = flat[:, 0] - np.float32(origin[0]), flat[:, 1] - np.float32(origin[1])
+        r2 = dx * dx + dy * dy
+        far = (r2 > np.float32(self.map_range**2)) | (
+            (r2 > np.float32(self.obstacle_range**2)) & (labels == 1)
+        )
+        if judged is not None:
+            far |= ~judged.reshape(-1)
+        flat[far] = np.nan
         report = voxelize(self.grid, flat, labels)
         added = 0
         if self.geometry is not None:
-            self.hazard_core = self.geometry.hazards(self.grid, grow=False)
-            hazard = self.geometry.grown(self.hazard_core)
-            cells = self.grid.to_array()
-            iy, ix = np.nonzero(hazard & (cells != OCCUPIED))
-            added = len(self.grid.set_cells(np.column_stack([ix, iy]), OCCUPIED))
-            self.hazard, self.hazard_cells = hazard, int(hazard.sum())
+            added = self._mark_hazards(origin)
         return MapUpdate(report, added)
+
+    def _mark_hazards(self, origin: tuple[float, float]) -> int:
+        """The geometric check after a frame: only the cells within `map_range` of `origin`
+        (where the frame's points fell) can have new height evidence, so the hazards are judged
+        again in that box (grown by the neighbours a verdict reads and the cells hazards grow
+        by) and marked occupied; returns how many cells that changed."""
+        assert self.geometry is not None
+        g, geo = self.grid, self.geometry
+        h, w = g.shape
+        c = g.world_to_cells(
+            np.array(
+                [
+                    [origin[0] - self.map_range, origin[1] - self.map_range],
+                    [origin[0] + self.map_range, origin[1] + self.map_range],
+                ]
+            )
+        )
+        box = (
+            int(np.clip(c[0, 1], 0, h)),
+            int(np.clip(c[1, 1] + 1, 0, h)),
+            int(np.clip(c[0, 0], 0, w)),
+            int(np.clip(c[1, 0] + 1, 0, w)),
+        )
+        if box[0] >= box[1] or box[2] >= box[3]:
+            return 0
+        judged = _grow_box(box, 1, (h, w))  # a verdict changes where its neighbours did
+        oy0, oy1, ox0, ox1 = grown_box = _grow_box(judged, geo.grow, (h, w))
+        iy0, iy1, ix0, ix1 = _grow_box(grown_box, geo.grow + 1, (h, w))
+        lo, hi, count = g.height_stats()
+        core = geo.hazards_of(lo[iy0:iy1, ix0:ix1], hi[iy0:iy1, ix0:ix1], count[iy0:iy1, ix0:ix1])
+        jy0, jy1, jx0, jx1 = judged
+        self.hazard_core[jy0:jy1, jx0:jx1] = core[jy0 - iy0 : jy1 - iy0, jx0 - ix0 : jx1 - ix0]
+        near = self.hazard_core[iy0:iy1, ix0:ix1]
+        grown = geo.grown(near)[oy0 - iy0 : oy1 - iy0, ox0 - ix0 : ox1 - ix0]
+        self.hazard[oy0:oy1, ox0:ox1] = grown
+        cells = g.to_array()[oy0:oy1, ox0:ox1]
+        iy, ix = np.nonzero(grown & (cells != OCCUPIED))
+        added = len(g.set_cells(np.column_stack([ix + ox0, iy + oy0]), OCCUPIED))
+        self.hazard_cells = int(self.hazard.sum())
+        return added

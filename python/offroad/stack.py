@@ -210,6 +210,15 @@ class NavStack:
             obstacle_distance=cfg.obstacle_distance,
             unknown_is_obstacle=True,
         )
+        # Or forward only, into ground never seen as the camera sees it coming, as a car would.
+        self.forward_planner = HybridAStar(
+            planned,
+            time_limit=cfg.local_time_limit,
+            max_expansions=cfg.local_expansions,
+            obstacle_weight=cfg.obstacle_weight,
+            obstacle_distance=cfg.obstacle_distance,
+            allow_reverse=False,
+        )
         # ... and the same without the margin, for when that margin touches an obstacle.
         self.seen_tight_planner = HybridAStar(
             exact,
@@ -244,6 +253,7 @@ class NavStack:
         self.frames_mapped = 0
         self._tight_at = -math.inf
         self._trajectory_t = -math.inf
+        self._planned_stopped = False  # whether the trajectory was planned at a standstill
         self._local_failed_at = -math.inf
         self.reasoner_calls = 0
         # The last Hybrid A* searches (what a failure report shows), and how many of each
@@ -252,7 +262,7 @@ class NavStack:
         self.search_counts: Counter[tuple[str, str]] = Counter()
         # How many times each recovery behaviour ran (see `recover`).
         self.recoveries: Counter[str] = Counter()
-        # The driven trail, a pose a tick (the way back for `back_up`), and its length.
+        # The driven trail, a pose a control step (the way back for `back_up`), and its length.
         self.trail: deque[tuple[float, float, float]] = deque()
         self._trail_length = 0.0
         self._backing_up = False
@@ -403,12 +413,11 @@ class NavStack:
 
         if ok and self.drivable is not None:
             t0 = time.perf_counter()
-            points = frame.points
+            judged = None
             if self.config.unjudged_unknown and seg is not None:
                 # Pixels in none of the numbered masks were never judged: no evidence.
                 judged = np.any(seg.regions.masks, axis=0)
-                points = np.where(judged[..., None], points, np.float32(np.nan))
-            self.mapper.add_frame(points, self.drivable, self.state.pose[:2])
+            self.mapper.add_frame(frame.points, self.drivable, self.state.pose[:2], judged)
             self.frames_mapped += 1
             self._timed("map", t0)
         if ok:
@@ -436,8 +445,10 @@ class NavStack:
             )
 
     def idle(self) -> None:
-        """One control step's share of the stack at the current `t`: while there is no
-        trajectory, `recover`. (The closed loop calls this at every control step.)"""
+        """One control step's share of the stack at the current `t`: the pose goes on the
+        driven trail, and while there is no trajectory, `recover`. (The closed loop calls this
+        at every control step.)"""
+        self._remember_pose()
         if self.trajectory is None:
             self.recover()
 
@@ -550,30 +561,11 @@ class NavStack:
         than `backup_min` of it is clear."""
         cfg = self.config
         limit = cfg.backup_distance if distance is None else distance
-        poses = [self.state.pose, *reversed(self.trail)]
-        rows: list[tuple[float, float, float]] = [poses[0]]
-        passed, length, blocked = 0, 0.0, False  # trail poses passed, metres
-        for k in range(1, len(poses)):
-            (x0, y0, h0), (x1, y1, h1) = rows[-1], poses[k]
-            d = math.hypot(x1 - x0, y1 - y0)
-            if d < 1e-6:
-                passed = k
-                continue
-            dh = (h1 - h0 + math.pi) % (2 * math.pi) - math.pi
-            n = max(1, math.ceil(d / 0.1))
-            for i in range(1, n + 1):
-                f = i / n
-                pose = (x0 + f * (x1 - x0), y0 + f * (y1 - y0), h0 + f * dh)
-                if length + d / n > limit or self.tight_planner.collides(
-                    self.grid, pose
-                ):
-                    blocked = True
-                    break
-                rows.append(pose)
-                length += d / n
-            if blocked:
-                break
-            passed = k
+        # With the planning margin around the footprint where there is room (the controller
+        # tracks a reversed path less closely), else the exact footprint.
+        rows, passed, length = self._trail_back(limit, self.local_planner)
+        if length < cfg.backup_min:
+            rows, passed, length = self._trail_back(limit, self.tight_planner)
         if length < cfg.backup_min:
             self._fault("recovery", f"no clear way back along the trail ({length:.1f} m)")
             return False
@@ -591,6 +583,33 @@ class NavStack:
         self.follower.set_path(traj)
         return True
 
+    def _trail_back(
+        self, limit: float, checker: HybridAStar
+    ) -> tuple[list[tuple[float, float, float]], int, float]:
+        """The poses back along the driven trail from the vehicle, every 0.1 m, up to `limit`
+        metres and as far as `checker`'s footprint stays clear on the map; how many trail poses
+        that passes, and its length."""
+        poses = [self.state.pose, *reversed(self.trail)]
+        rows: list[tuple[float, float, float]] = [poses[0]]
+        passed, length = 0, 0.0
+        for k in range(1, len(poses)):
+            (x0, y0, h0), (x1, y1, h1) = rows[-1], poses[k]
+            d = math.hypot(x1 - x0, y1 - y0)
+            if d < 1e-6:
+                passed = k
+                continue
+            dh = (h1 - h0 + math.pi) % (2 * math.pi) - math.pi
+            n = max(1, math.ceil(d / 0.1))
+            for i in range(1, n + 1):
+                f = i / n
+                pose = (x0 + f * (x1 - x0), y0 + f * (y1 - y0), h0 + f * dh)
+                if length + d / n > limit or checker.collides(self.grid, pose):
+                    return rows, passed, length
+                rows.append(pose)
+                length += d / n
+            passed = k
+        return rows, passed, length
+
     def plan(self) -> None:
         """Repairs the global path (D* Lite on the planning grid) and plans the local trajectory
         along it (Hybrid A* on the map)."""
@@ -603,7 +622,11 @@ class NavStack:
         try:
             if self.dstar is None:
                 self.dstar = DStarLite(
-                    self.mapper.planning, start, self.goal_cell, costs=self.mapper.costs
+                    self.mapper.planning,
+                    start,
+                    self.goal_cell,
+                    unknown_cost=cfg.unknown_cost,
+                    costs=self.mapper.costs,
                 )
             else:
                 self.dstar.update(changed)
@@ -659,11 +682,15 @@ class NavStack:
                         self._fault("no local plan", f"tight: {e2}")
         if self.trajectory is not None and self._reverses_blind(self.trajectory):
             # The camera looks ahead: ground behind the vehicle may never have been seen. A
-            # plan that backs into it is replaced by one on seen ground only, or none.
+            # plan that backs into it is replaced by one that only drives forward, or one on
+            # seen ground only, or none.
             self.trajectory = None
             try:
                 try:
-                    self.trajectory = self._search(self.seen_planner, "seen")
+                    try:
+                        self.trajectory = self._search(self.forward_planner, "forward")
+                    except NoPathError:
+                        self.trajectory = self._search(self.seen_planner, "seen")
                 except NoPathError as e:
                     stopped = abs(self.state.speed) < cfg.stopped_speed
                     if e.reason != "start_in_collision" and not (
@@ -685,6 +712,7 @@ class NavStack:
         if self.trajectory is None:
             return
         self.blocked_since = None
+        self._planned_stopped = abs(self.state.speed) < cfg.stopped_speed
         self.follower.max_speed = self.speed_limit() or self.bicycle.max_speed
         self.follower.set_path(self.trajectory)
 
@@ -806,9 +834,10 @@ class NavStack:
 
     def _keep_trajectory(self) -> bool:
         """Whether to go on with the current local trajectory instead of planning anew: it is
-        still clear, and either it is a manoeuvre (it changes direction, or it backs up) with more than
-        `manoeuvre_keep_remaining` metres to go, or it is younger than `local_max_age` with
-        more than `local_keep_remaining` metres to go.
+        still clear, and either it ends at the goal, or it is a manoeuvre (it changes direction,
+        or it backs up) with more than `manoeuvre_keep_remaining` metres to go, or it is
+        younger than `local_max_age` with more than `local_keep_remaining` metres to go (or,
+        planned at a standstill, `manoeuvre_keep_remaining`).
         Replanning every tick makes a vehicle dither between manoeuvres that each start with a
         different nudge."""
         tr, cfg = self.trajectory, self.config
@@ -821,6 +850,15 @@ class NavStack:
         )
         manoeuvre = len(np.unique(tr[:, 3])) > 1 or self._backing_up
         if manoeuvre and remaining > cfg.manoeuvre_keep_remaining:
+            return True
+        # A plan to the goal itself is kept to the end, and a plan made at a standstill for
+        # `local_max_age` however short: near the goal or in a tight spot every plan is short,
+        # and replacing it every tick leaves a stopped vehicle turning its wheels for each new
+        # one without ever moving off.
+        if math.dist(tr[-1, :2], self.goal) <= cfg.goal_tolerance and remaining > 0.0:
+            return True
+        young = self.t - self._trajectory_t < cfg.local_max_age
+        if self._planned_stopped and young and remaining > cfg.manoeuvre_keep_remaining:
             return True
         return (
             self.t - self._trajectory_t < cfg.local_max_age and remaining > cfg.local_keep_remaining

@@ -145,7 +145,10 @@ fn check_cost(c: f32, options: &DStarOptions, most: f64, cell: [i64; 2]) -> Resu
     }
     Err(Error::invalid(
         "costs",
-        format!("costs from 0 to {:.6e} (the largest multiplier less unknown_cost)", most - base),
+        format!(
+            "costs from 0 to {:.6e} (the largest multiplier less unknown_cost)",
+            most - base
+        ),
         format!("{c} at cell ({}, {})", cell[0], cell[1]),
     ))
 }
@@ -1341,8 +1344,15 @@ mod tests {
         // A 9-cell wide corridor; cells nearer its walls cost more: the path keeps to the middle
         // although every straight line is as short.
         let (w, h) = (30usize, 9usize);
-        let g = OccupancyGrid::from_values(&vec![FREE; w * h], w, h, 1.0, [0.0, 0.0], UpdateRule::Latest)
-            .unwrap();
+        let g = OccupancyGrid::from_values(
+            &vec![FREE; w * h],
+            w,
+            h,
+            1.0,
+            [0.0, 0.0],
+            UpdateRule::Latest,
+        )
+        .unwrap();
         let costs: Vec<f32> = (0..w * h)
             .map(|i| {
                 let y = (i / w) as i64;
@@ -1352,7 +1362,11 @@ mod tests {
         let o = DStarOptions::default();
         let mut p = DStarLite::new_with_costs(&g, Some(&costs), [0, 1], [29, 1], o).unwrap();
         let plan = p.plan().unwrap();
-        assert!(plan.cells.iter().filter(|c| c[1] == 4).count() > 20, "{:?}", plan.cells);
+        assert!(
+            plan.cells.iter().filter(|c| c[1] == 4).count() > 20,
+            "{:?}",
+            plan.cells
+        );
         check_path_costs(&g, &costs, &plan, [0, 1], [29, 1], o).unwrap();
         let want = dijkstra_costs(&g, &costs, [0, 1], [29, 1], o).unwrap();
         assert!((plan.cost - want).abs() < 1e-9);
@@ -1362,7 +1376,10 @@ mod tests {
         assert_eq!(p.set_costs(&middle, &vec![5.0; w]).unwrap(), 0);
         assert_eq!(p.cost_at([3, 4]), Some(5.0));
         let again = p.plan().unwrap();
-        assert!(again.cells.iter().all(|c| c[1] != 4 || c[0] == 0 || c[0] == 29));
+        assert!(again
+            .cells
+            .iter()
+            .all(|c| c[1] != 4 || c[0] == 0 || c[0] == 29));
         let mut now = costs.clone();
         for c in &middle {
             now[c[1] as usize * w + c[0] as usize] = 5.0;

@@ -38,7 +38,11 @@ pub fn felzenszwalb(
         ));
     }
     if let Some(k) = image.iter().position(|v| !v.is_finite()) {
-        return Err(Error::invalid("image", "finite values", format!("{} at {k}", image[k])));
+        return Err(Error::invalid(
+            "image",
+            "finite values",
+            format!("{} at {k}", image[k]),
+        ));
     }
     if !(scale.is_finite() && scale >= 0.0) {
         return Err(Error::invalid("scale", "a finite number >= 0", scale));

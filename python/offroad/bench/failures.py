@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -165,9 +165,12 @@ def picture(nav: object, result: object) -> bytes:
     return png.tobytes()
 
 
+ToPixels = Callable[[np.ndarray], np.ndarray]
+
+
 def _panel(
     image: np.ndarray, origin: tuple[float, float], res: float, centre: tuple[float, float]
-) -> tuple[np.ndarray, object]:
+) -> tuple[np.ndarray, ToPixels]:
     """The square of `image` (north up, RGB, cells of `res` metres, corner at `origin`) within
     `PICTURE_HALF` of `centre`, scaled to `PICTURE_SCALE` pixels a metre, and the function that
     maps (N, 2) metres to its (N, 2) int32 pixels."""
@@ -191,10 +194,10 @@ def _panel(
     return np.ascontiguousarray(big), to_px
 
 
-def _line(img: np.ndarray, to_px: object, xy: np.ndarray, colour: tuple, width: int) -> None:
+def _line(img: np.ndarray, to_px: ToPixels, xy: np.ndarray, colour: tuple, width: int) -> None:
     if xy is None or len(xy) < 2:
         return
-    pts = to_px(xy)  # type: ignore[operator]
+    pts = to_px(xy)
     cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, colour, width, cv2.LINE_AA)
 
 

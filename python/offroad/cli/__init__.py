@@ -28,7 +28,6 @@ app.add_typer(bag.app, name="bag")
 app.add_typer(sim.app, name="sim")
 
 
-
 def main() -> None:
     """The `offroad` console script: `app`, with an unexpected internal error (a bug: user
     errors are one line and exit 2 already) printed as one line that says where its full

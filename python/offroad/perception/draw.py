@@ -82,4 +82,3 @@ def drivable_overlay(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     tint = rgb.copy()
     tint[mask] = (0.5 * tint[mask] + 0.5 * np.array([0, 255, 0])).astype(np.uint8)
     return tint
-

@@ -123,4 +123,3 @@ def write_segmentation(out: Path, result: Segmentation) -> list[Path]:
         except OSError as e:
             raise ValueError(f"out: could not write {path} ({e.strerror or e})") from None
     return list(files)
-

@@ -20,7 +20,6 @@ import numpy as np
 
 from offroad.perception.segmenters import check_image, parse_spec
 
-
 FLOW_METHODS = ("dis", "farneback")  # the classical propagator's optical flows
 
 
@@ -50,9 +49,7 @@ class FlowPropagator:
     `labels(image)`, the classical one): a segment is in when at least half of it is covered.
     Its memory is the previous frame and mask."""
 
-    def __init__(
-        self, segmenter: object | None = None, *, work_width: int, method: str = "dis"
-    ):
+    def __init__(self, segmenter: object | None = None, *, work_width: int, method: str = "dis"):
         if not isinstance(work_width, int) or work_width < 16:
             raise ValueError(f"work_width: expected at least 16 pixels, got {work_width!r}")
         if method not in FLOW_METHODS:
@@ -61,7 +58,7 @@ class FlowPropagator:
         self.work_width = work_width
         self.method = method
         self._dis = (
-            cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_FAST) if method == "dis" else None
+            cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_FAST) if method == "dis" else None
         )
         self._grey: np.ndarray | None = None
         self._mask: np.ndarray | None = None
@@ -92,7 +89,7 @@ class FlowPropagator:
         grey = self._small(image)
         # Backward flow: for each pixel of the new frame, where it was in the previous one.
         if self._dis is not None:
-            flow = self._dis.calc(grey, self._grey, None)
+            flow = self._dis.calc(grey, self._grey, None)  # type: ignore[call-overload]
         else:
             flow = cv2.calcOpticalFlowFarneback(grey, self._grey, None, 0.5, 3, 21, 3, 5, 1.1, 0)
         sh, sw = grey.shape
