@@ -23,6 +23,7 @@ __all__ = [
     "LocalPlan",
     "LocalStats",
     "cluttered_window",
+    "felzenszwalb",
     "PlannerError",
     "NoPathError",
 ]

@@ -182,52 +182,32 @@ class NavStack:
             v.width + 2 * m,
             v.rear_overhang + m,
         )
-        self.local_planner = HybridAStar(
-            planned,
-            time_limit=cfg.local_time_limit,
-            max_expansions=cfg.local_expansions,
-            obstacle_weight=cfg.obstacle_weight,
-            obstacle_distance=cfg.obstacle_distance,
-        )
-        # When that finds nothing and the vehicle has stopped (a turn in a tight spot, say):
-        # the footprint without the margin, and a longer search.
         exact = VehicleParams(
             v.wheelbase, min(v.max_steer, cfg.plan_steer), v.length, v.width, v.rear_overhang
         )
-        self.tight_planner = HybridAStar(
-            exact,
-            time_limit=cfg.tight_time_limit,
-            max_expansions=cfg.tight_expansions,
-            obstacle_weight=cfg.obstacle_weight,
-            obstacle_distance=cfg.obstacle_distance,
-        )
-        # For plans that would back into ground never seen: never-observed cells are obstacles.
-        self.seen_planner = HybridAStar(
-            planned,
-            time_limit=cfg.local_time_limit,
-            max_expansions=cfg.local_expansions,
-            obstacle_weight=cfg.obstacle_weight,
-            obstacle_distance=cfg.obstacle_distance,
-            unknown_is_obstacle=True,
-        )
+
+        def planner(vehicle: VehicleParams, stopped: bool, **options: bool) -> HybridAStar:
+            """Hybrid A* for `vehicle` with the loop's obstacle cost and budget (a stopped
+            vehicle's larger one when `stopped`)."""
+            return HybridAStar(
+                vehicle,
+                time_limit=cfg.tight_time_limit if stopped else cfg.local_time_limit,
+                max_expansions=cfg.tight_expansions if stopped else cfg.local_expansions,
+                obstacle_weight=cfg.obstacle_weight,
+                obstacle_distance=cfg.obstacle_distance,
+                **options,
+            )
+
+        self.local_planner = planner(planned, False)
+        # When that finds nothing and the vehicle has stopped (a turn in a tight spot, say):
+        # the footprint without the margin, and a longer search.
+        self.tight_planner = planner(exact, True)
+        # For plans that would back into ground never seen: never-observed cells are
+        # obstacles; with the exact footprint, for when the margin touches an obstacle.
+        self.seen_planner = planner(planned, False, unknown_is_obstacle=True)
+        self.seen_tight_planner = planner(exact, True, unknown_is_obstacle=True)
         # Or forward only, into ground never seen as the camera sees it coming, as a car would.
-        self.forward_planner = HybridAStar(
-            planned,
-            time_limit=cfg.local_time_limit,
-            max_expansions=cfg.local_expansions,
-            obstacle_weight=cfg.obstacle_weight,
-            obstacle_distance=cfg.obstacle_distance,
-            allow_reverse=False,
-        )
-        # ... and the same without the margin, for when that margin touches an obstacle.
-        self.seen_tight_planner = HybridAStar(
-            exact,
-            time_limit=cfg.tight_time_limit,
-            max_expansions=cfg.tight_expansions,
-            obstacle_weight=cfg.obstacle_weight,
-            obstacle_distance=cfg.obstacle_distance,
-            unknown_is_obstacle=True,
-        )
+        self.forward_planner = planner(planned, False, allow_reverse=False)
         self.follower = PathFollower(self.bicycle, self.control)
         self.state = VehicleState(*start, speed=0.0, steer=0.0)
         gx, gy = self.grid.world_to_cells(np.array([self.goal]))[0]
