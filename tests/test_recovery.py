@@ -178,4 +178,3 @@ def test_forgetting_labels_asks_the_reasoner_again() -> None:
     assert nav.recoveries["forget labels"] == 1
     assert (nav.grid.to_array()[300, 310:312] != OCCUPIED).all()
     assert "asking the reasoner again" in nav.faults[-1].message
-

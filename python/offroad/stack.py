@@ -39,6 +39,7 @@ from offroad.planner import (
     UNKNOWN,
     DStarLite,
     HybridAStar,
+    LocalStats,
     NoPathError,
     OccupancyGrid,
     VehicleParams,
@@ -666,24 +667,7 @@ class NavStack:
             # seen ground only, or none.
             self.trajectory = None
             try:
-                try:
-                    try:
-                        self.trajectory = self._search(self.forward_planner, "forward")
-                    except NoPathError:
-                        self.trajectory = self._search(self.seen_planner, "seen")
-                except NoPathError as e:
-                    stopped = abs(self.state.speed) < cfg.stopped_speed
-                    if e.reason != "start_in_collision" and not (
-                        stopped and self.t - self._tight_at >= cfg.tight_retry
-                    ):
-                        raise
-                    # The margin touches an obstacle, or a turn needs more room than the
-                    # search found: the exact footprint and the larger budget, on the map
-                    # freed around the vehicle as for the way out of a tight spot.
-                    self._tight_at = self.t
-                    self.trajectory = self._search(
-                        self.seen_tight_planner, "seen tight", self._unstuck_grid()
-                    )
+                self.trajectory = self._replan_not_blind()
                 self._trajectory_t = self.t
             except NoPathError as e3:
                 self._local_failed_at = self.t
@@ -695,6 +679,27 @@ class NavStack:
         self._planned_stopped = abs(self.state.speed) < cfg.stopped_speed
         self.follower.max_speed = self.speed_limit() or self.bicycle.max_speed
         self.follower.set_path(self.trajectory)
+
+    def _replan_not_blind(self) -> np.ndarray:
+        """A trajectory that does not back up blind: forward only; else on seen ground only;
+        else, when that margin touches an obstacle or a stopped vehicle's turn needs more room
+        than the search found, with the exact footprint and the larger budget on the map freed
+        around the vehicle (as for the way out of a tight spot). NoPathError when none."""
+        cfg = self.config
+        try:
+            return self._search(self.forward_planner, "forward")
+        except NoPathError:
+            pass
+        try:
+            return self._search(self.seen_planner, "seen")
+        except NoPathError as e:
+            stopped = abs(self.state.speed) < cfg.stopped_speed
+            if e.reason != "start_in_collision" and not (
+                stopped and self.t - self._tight_at >= cfg.tight_retry
+            ):
+                raise
+        self._tight_at = self.t
+        return self._search(self.seen_tight_planner, "seen tight", self._unstuck_grid())
 
     def _search(
         self, planner: HybridAStar, name: str, grid: OccupancyGrid | None = None
@@ -715,9 +720,9 @@ class NavStack:
         self._record_search(name, "found", plan.stats)
         return plan.trajectory
 
-    def _record_search(self, name: str, outcome: str, stats: object) -> None:
-        expansions, seconds = getattr(stats, "expansions", 0), getattr(stats, "seconds", 0.0)
-        self.searches.append(Search(round(self.t, 3), name, outcome, expansions, seconds))
+    def _record_search(self, name: str, outcome: str, stats: LocalStats) -> None:
+        search = Search(round(self.t, 3), name, outcome, stats.expansions, stats.seconds)
+        self.searches.append(search)
         self.search_counts[(name, outcome)] += 1
 
     def _committed(self, cells: np.ndarray, cost: float, start: tuple[int, int]) -> np.ndarray:

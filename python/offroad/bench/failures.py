@@ -12,11 +12,16 @@ from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from offroad.files import write_atomic
+from offroad.stack import fault_counts
+
+if TYPE_CHECKING:
+    from offroad.navigation import Navigator, RunResult
 
 # How much of the world the picture shows around where the vehicle stopped, and its scale.
 PICTURE_HALF = 20.0  # metres
@@ -65,7 +70,7 @@ def classify(reason: str, searches: Sequence[dict[str, object]], faults: dict[st
         end = "no progress"
     else:
         end = "time limit"
-    recent = [s for s in searches[-6:]]
+    recent = searches[-6:]
     failed = Counter(str(s["outcome"]) for s in recent if s["outcome"] != "found")
     if not recent and faults.get("no global path"):
         cause = "no global path"
@@ -80,14 +85,11 @@ def classify(reason: str, searches: Sequence[dict[str, object]], faults: dict[st
     return f"{end}: {cause}"
 
 
-def diagnose(nav: object, result: object) -> Failure:
+def diagnose(nav: Navigator, result: RunResult) -> Failure:
     """The failure report of a `Navigator` run that did not reach its goal (`result` is its
     `RunResult`), with its picture."""
-    from offroad.navigation import Navigator, RunResult
-
-    assert isinstance(nav, Navigator) and isinstance(result, RunResult)
     searches = [s.__dict__ for s in result.searches]
-    faults = {k: v for k, v in Counter(f.kind for f in result.faults).items()}
+    faults = fault_counts(result.faults)
     path: list[tuple[float, float]] = []
     if result.global_path is not None and len(result.global_path):
         cells = result.global_path[::5]
@@ -114,17 +116,15 @@ def diagnose(nav: object, result: object) -> Failure:
     )
 
 
-def picture(nav: object, result: object) -> bytes:
+def picture(nav: Navigator, result: RunResult) -> bytes:
     """PNG: left, the world around where the vehicle stopped (surfaces, hazards dark red);
     right, the vehicle's map of the same square (free light, occupied dark, unknown grey);
     both with the driven track (red), the last global path (blue), the last local trajectory
     (green) and the vehicle's footprint (yellow), north up."""
     from offroad.demo import world_image
     from offroad.example import grid_image
-    from offroad.navigation import Navigator, RunResult
     from offroad.vehicle import footprint_at
 
-    assert isinstance(nav, Navigator) and isinstance(result, RunResult)
     world, grid = nav.world, nav.grid
     centre = result.final_pose[:2]
     panels = []
