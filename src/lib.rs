@@ -11,6 +11,7 @@ mod grid;
 mod hybrid;
 mod lock;
 mod segment;
+mod shading;
 
 #[pymodule]
 fn _planner(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -31,6 +32,8 @@ fn _planner(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<hybrid::PyLocalStats>()?;
     m.add_function(wrap_pyfunction!(hybrid::cluttered_window, m)?)?;
     m.add_function(wrap_pyfunction!(segment::felzenszwalb, m)?)?;
+    m.add_function(wrap_pyfunction!(segment::merge_regions, m)?)?;
+    m.add_function(wrap_pyfunction!(shading::shade, m)?)?;
     m.add("PlannerError", m.py().get_type::<errors::PlannerError>())?;
     m.add("NoPathError", m.py().get_type::<errors::NoPathError>())?;
     Ok(())

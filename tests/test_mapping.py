@@ -201,3 +201,51 @@ def test_pixels_not_judged_add_nothing() -> None:
     known = grid.to_array() != UNKNOWN
     xs = grid.cells_to_world(np.argwhere(known)[:, ::-1])[:, 0]
     assert known.any() and xs.max() < 1.0 + 0.05 * 50 + 0.2
+
+
+def test_points_overhead_are_not_mapped() -> None:
+    # Flat ground seen 1-8 m ahead, and a tree crown 3-4 m above the ground 5 m ahead: the
+    # crown's points (labelled not drivable) would make obstacles of the ground under it; with
+    # `overhead` 2 m they are left out, and the ground's points still map free.
+    from offroad.mapping import overhead_points
+
+    xs = np.linspace(1.0, 8.0, 60)
+    ground = np.array([(x, y, 0.0) for x in xs for y in np.linspace(-2, 2, 21)])
+    crown = np.array(
+        [(x, y, z) for x in (4.8, 5.0, 5.2) for y in (-0.2, 0.0, 0.2) for z in (3.0, 3.5, 4.0)]
+    )
+    pts = np.vstack([ground, crown]).astype(np.float32)
+    r2 = (pts[:, 0] ** 2 + pts[:, 1] ** 2).astype(np.float32)
+    high = overhead_points(pts, r2, 2.0)
+    assert high[len(ground) :].all() and not high[: len(ground)].any()
+    # too few points near the vehicle to tell the ground: nothing is overhead
+    assert not overhead_points(crown.astype(np.float32), r2[len(ground) :], 2.0).any()
+
+    grid = OccupancyGrid(100, 100, 0.2, (-10.0, -10.0))
+    m = Mapper(grid, 0.0, None, map_range=100.0, overhead=2.0)
+    image = pts.reshape(-1, 1, 3)
+    drivable = np.r_[np.ones(len(ground), bool), np.zeros(len(crown), bool)].reshape(-1, 1)
+    m.add_frame(image, drivable, (0.0, 0.0))
+    cell = grid.world_to_cells(np.array([[5.0, 0.0]]))[0]
+    assert grid.to_array()[cell[1], cell[0]] == FREE
+    without = OccupancyGrid(100, 100, 0.2, (-10.0, -10.0))
+    Mapper(without, 0.0, None, map_range=100.0).add_frame(image, drivable, (0.0, 0.0))
+    assert without.to_array()[cell[1], cell[0]] == OCCUPIED
+    with pytest.raises(ValueError, match="overhead"):
+        Mapper(grid, 0.0, None, map_range=10.0, overhead=-1.0)
+
+
+def test_hazards_grow_further_into_ground_never_seen() -> None:
+    # A hazard line (a ditch's far wall) with never-seen cells on one side (its hidden near
+    # half) and seen ones on the other: `shadow` grows it into the first only.
+    check = GeometryCheck(max_step=0.2, max_spread=0.3, min_points=2, grow=1, shadow=4)
+    hazard = np.zeros((20, 20), bool)
+    hazard[10, :] = True
+    unknown = np.zeros((20, 20), bool)
+    unknown[:10] = True  # rows below the line were never seen
+    out = check.grown(hazard, unknown)
+    assert out[6:12].all()  # 4 rows into the unseen side, 1 on the seen one
+    assert not out[:6].any() and not out[12:].any()
+    assert (check.grown(hazard) == GeometryCheck(0.2, 0.3, 2, 1).grown(hazard)).all()
+    with pytest.raises(ValueError, match="shadow"):
+        GeometryCheck(0.2, 0.3, 2, 1, shadow=-1)

@@ -15,7 +15,7 @@ from offroad.config import ControlConfig, NavConfig, PerceptionConfig
 from offroad.navigation import Navigator
 from offroad.perception.segmenters import make_segmenter
 from offroad.perception.tracking import FlowPropagator
-from offroad.planner import VehicleParams
+from offroad.planner import OCCUPIED, VehicleParams
 from offroad.sim.camera import CameraParams
 from offroad.sim.world import build
 from offroad.stack import NavStack
@@ -83,8 +83,8 @@ class Flaky:
 
 
 class Outage:
-    """A reasoner that finds nothing from its 3rd call until simulated time `until`, then
-    answers like the oracle."""
+    """A reasoner whose server does not answer from its 3rd call until simulated time `until`,
+    then answers like the oracle."""
 
     name = "outage"
 
@@ -96,9 +96,7 @@ class Outage:
     def choose(self, query: Query) -> Answer:
         self.calls += 1
         if self.calls >= 3 and self.clock[0] < self.until:
-            return Answer(
-                [], np.zeros(query.image.shape[:2], bool), raw="", failure="no drivable area"
-            )
+            raise TimeoutError("the server did not answer")
         return self.inner.choose(query)
 
 
@@ -138,12 +136,54 @@ def test_a_ten_second_outage_slows_then_stops_and_the_run_goes_on() -> None:
     r = nav.outcome
     assert r is not None
     faults = [f for f in nav.faults if f.kind == "reasoner"]
-    assert faults and faults[0].message == "no drivable area"
+    assert faults and faults[0].message == "TimeoutError: the server did not answer"
     # stopped while the outage lasted (after fault_stop_after), moving again after it
     stopped = [v for t, v, since in speeds if since is not None and t - since > 4.0 and t < 12.0]
     assert stopped and max(stopped) < 0.05
     assert max(v for t, v, _ in speeds if t > 14.0) > 1.0
     assert r[0], r[1]
+
+
+class NothingDrivable:
+    """A reasoner that answers, from its 2nd call on, that nothing in view is drivable."""
+
+    name = "nothing"
+
+    def __init__(self) -> None:
+        self.inner = make_reasoner("oracle")
+        self.calls = 0
+
+    def choose(self, query: Query) -> Answer:
+        self.calls += 1
+        if self.calls >= 2:
+            return Answer(
+                [], np.zeros(query.image.shape[:2], bool), raw="", failure="no drivable area"
+            )
+        return self.inner.choose(query)
+
+
+def test_nothing_drivable_in_view_is_mapped_as_blocked_not_a_stop() -> None:
+    # "No drivable area" is an answer: the view is mapped as obstacles (the vehicle must not
+    # drive into it) and the speed limit stays (the planners may find a way elsewhere). As a
+    # perception failure it stopped the vehicle for good, facing the same view.
+    nav = asking_every_tick(navigator("short", max_time=6.0))
+    nav.reasoner = NothingDrivable()
+    r = nav.run()
+    kinds = {f.kind for f in r.faults}
+    assert "nothing drivable" in kinds and "reasoner" not in kinds
+    assert nav.fault_since is None or nav.speed_limit() > 0.0
+    ahead = nav.grid.world_to_cells(
+        np.array(
+            [
+                [
+                    nav.state.x + 5.0 * np.cos(nav.state.heading),
+                    nav.state.y + 5.0 * np.sin(nav.state.heading),
+                ]
+            ]
+        )
+    )[0]
+    assert nav.grid.to_array()[ahead[1], ahead[0]] == OCCUPIED  # the view, mapped blocked
+    assert not r.reason.startswith("hit a hazard")
 
 
 def test_a_frame_with_no_points_is_a_fault_not_a_crash() -> None:

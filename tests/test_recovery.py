@@ -178,3 +178,38 @@ def test_forgetting_labels_asks_the_reasoner_again() -> None:
     assert nav.recoveries["forget labels"] == 1
     assert (nav.grid.to_array()[300, 310:312] != OCCUPIED).all()
     assert "asking the reasoner again" in nav.faults[-1].message
+
+
+def test_backing_up_retraces_a_stretch_driven_in_reverse_forwards() -> None:
+    # The vehicle reversed west along y = 60 (facing east all the while) to where it stands:
+    # the way back along that trail is forwards, east. A back-up that drove it in reverse went
+    # the other way, off the trail (into a ditch, once).
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav.perceive()
+    for x in np.arange(66.0, 60.0, -0.5):
+        nav.trail.append((float(x), 60.0, 0.0))  # driven westwards in reverse
+    nav.trail.append(nav.state.pose)
+    assert nav.back_up()
+    tr = nav.trajectory
+    assert tr is not None and (tr[:-1, 3] == 1.0).all()  # forwards, as the heading points
+    assert (np.diff(tr[:, 0]) > 0).all() and tr[-1, 0] > 63.0  # east, back along the trail
+
+
+def test_a_plan_that_backs_into_ground_never_seen_is_refused() -> None:
+    # Nothing seen behind the vehicle: backing up over it is blind, whatever its length.
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    back = np.array([(60.0 - 0.1 * k, 60.0, 0.0, -1.0) for k in range(12)])
+    assert nav.config.blind_backup == 0.0
+    assert nav._reverses_blind(back)  # 1.1 m over never-seen cells
+    g = nav.grid
+    cells = g.world_to_cells(
+        np.array([(x, y) for x in np.arange(56.0, 61.0, 0.1) for y in np.arange(58.8, 61.3, 0.1)])
+    )
+    g.set_cells(np.unique(cells, axis=0), FREE)  # now seen, and free
+    assert not nav._reverses_blind(back)

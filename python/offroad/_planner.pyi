@@ -24,6 +24,8 @@ __all__ = [
     "LocalStats",
     "cluttered_window",
     "felzenszwalb",
+    "merge_regions",
+    "shade",
     "PlannerError",
     "NoPathError",
 ]
@@ -317,3 +319,47 @@ def felzenszwalb(
     image: npt.NDArray[np.float64], scale: float, min_size: int
 ) -> npt.NDArray[np.int32]:
     """Felzenszwalb and Huttenlocher's graph-based segmentation: (H, W) int32 labels."""
+
+def merge_regions(
+    counts: npt.NDArray[np.float64],
+    sums: npt.NDArray[np.float64],
+    squares: npt.NDArray[np.float64],
+    seeded: npt.NDArray[np.bool_],
+    pairs: npt.NDArray[np.int64],
+    min_area: float,
+    split: float,
+    max_segments: int,
+    var_floor: float,
+) -> npt.NDArray[np.int64]:
+    """Region merging (the classical segmenter's loop): each piece's root, (N,) int64."""
+
+def shade(
+    sky: npt.NDArray[np.uint8],
+    texture: npt.NDArray[np.uint8],
+    index: npt.NDArray[np.int64],
+    classes: npt.NDArray[np.uint8],
+    trunk: npt.NDArray[np.bool_],
+    t: npt.NDArray[np.float32],
+    x: npt.NDArray[np.float32],
+    y: npt.NDArray[np.float32],
+    z: npt.NDArray[np.float32],
+    nx: npt.NDArray[np.float32],
+    ny: npt.NDArray[np.float32],
+    nz: npt.NDArray[np.float32],
+    base: npt.NDArray[np.float32],
+    fine_amp: npt.NDArray[np.float32],
+    coarse_amp: npt.NDArray[np.float32],
+    *,
+    fine_scale: float,
+    coarse_scale: float,
+    sun: tuple[float, float, float],
+    ambient: float,
+    diffuse: float,
+    haze: tuple[float, float, float],
+    haze_range: float,
+    max_range: float,
+    bare: int,
+    bark: int,
+    patchy: int,
+) -> npt.NDArray[np.uint8]:
+    """The simulated camera's colour step: the (H, W, 3) uint8 image."""

@@ -79,10 +79,12 @@ class NavConfig:
     map_p_miss: float = 0.3  # log_odds: a free verdict weighs as much as an obstacle's (0.7)
     map_range: float = 15.0  # metres: farther points are not mapped (far labels are unreliable)
     obstacle_range: float = 8.0  # metres: farther points labelled not drivable are not mapped
+    overhead_clearance: float = 2.0  # metres above the ground: higher points (crowns) go unmapped
     hazard_step: float = 0.2  # metres between 8-neighbours' lowest points: a step (geometry)
     hazard_spread: float = 0.3  # metres between a cell's lowest and highest point: a wall
     hazard_min_points: int = 2  # cells with fewer points are not judged by the geometric check
     hazard_grow: int = 2  # cells: the geometric check's hazards are grown by this many each way
+    hazard_shadow: int = 8  # cells: ... and this many into cells never seen (a ditch's near side)
     unknown_cost: float = 1.0  # D* Lite's multiplier for cells never seen (1: optimistic)
     cost_weight: float = 2.0  # D* Lite's cost map: extra cost per metre beside obstacles...
     cost_decay: float = 1.5  # 1/m: ... falling off this fast with distance ...
@@ -117,7 +119,8 @@ class NavConfig:
     backup_speed: float = 1.0  # m/s while backing up
     backup_follow: float = 1.5  # metres: a global path this near the trail leads back along it
     trail_length: float = 30.0  # metres of driven trail kept for backing up
-    blind_backup: float = 1.5  # metres a plan may back up over ground never seen
+    guard_margin: float = 0.3  # metres past the braking distance the collision monitor looks
+    blind_backup: float = 0.0  # metres a plan may back up over ground never seen
     fault_slowdown: float = 0.5  # speed factor while perception is failing
     fault_stop_after: float = 3.0  # seconds of failing perception before the vehicle stops
     track_agreement: float = 0.9  # the tracker asks again below this agreement (IoU)
@@ -140,6 +143,7 @@ class NavConfig:
             "detour_time",
             "map_range",
             "obstacle_range",
+            "overhead_clearance",
             "local_window",
             "local_time_limit",
             "local_retry",
@@ -156,7 +160,7 @@ class NavConfig:
             "backup_follow",
             "unknown_cost",
             "trail_length",
-            "blind_backup",
+            "guard_margin",
             "obstacle_distance",
             "stopped_speed",
             "tight_retry",
@@ -167,6 +171,10 @@ class NavConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0 and v < float("inf")):
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
+        for name in ("blind_backup",):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and 0 <= v < float("inf")):
+                raise ValueError(f"{name}: expected a number >= 0, got {v!r}")
         if not (isinstance(self.perception_every, int) and self.perception_every >= 1):
             raise ValueError(
                 f"perception_every: expected a positive integer, got {self.perception_every!r}"

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from offroad.planner import OCCUPIED, OccupancyGrid, VoxelizeReport, voxelize
+from offroad.planner import OCCUPIED, UNKNOWN, OccupancyGrid, VoxelizeReport, voxelize
 
 
 def inflated(
@@ -128,22 +128,27 @@ class GeometryCheck:
     (the grid's per-cell lowest and highest z over every frame): a cell is a hazard when its
     points spread over more than `max_spread` metres (a wall, a rock's side, a ditch's wall), or
     when its lowest point lies more than `max_step` above or below a neighbour's (a step, a
-    ditch's rim or floor); hazards are grown by `grow` cells. Cells with fewer than
-    `min_points` points are not judged. (The closed loop's values: `NavConfig.hazard_step`,
-    `hazard_spread`, `hazard_min_points`, `hazard_grow`.)"""
+    ditch's rim or floor); hazards are grown by `grow` cells, and by `shadow` cells into cells
+    never seen (a ditch's near half, hidden from a camera looking over its rim, lies there).
+    Cells with fewer than `min_points` points are not judged. (The closed loop's values:
+    `NavConfig.hazard_step`, `hazard_spread`, `hazard_min_points`, `hazard_grow`,
+    `hazard_shadow`.)"""
 
     max_step: float  # metres between 8-neighbours' lowest points
     max_spread: float  # metres between a cell's lowest and highest point
     min_points: int
     grow: int  # cells: hazards are grown by this many cells each way
+    shadow: int = 0  # cells: ... and by this many into cells never seen
 
     def __post_init__(self) -> None:
         for name in ("max_step", "max_spread"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a positive number of metres, got {v!r}")
-        if not (isinstance(self.grow, int) and self.grow >= 0):
-            raise ValueError(f"grow: expected a non-negative number of cells, got {self.grow!r}")
+        for name in ("grow", "shadow"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+                raise ValueError(f"{name}: expected a non-negative number of cells, got {v!r}")
         if not (isinstance(self.min_points, int) and self.min_points >= 1):
             raise ValueError(f"min_points: expected a positive integer, got {self.min_points!r}")
 
@@ -152,7 +157,7 @@ class GeometryCheck:
         `self.grow` cells unless `grow` is False)."""
         lo, hi, count = grid.height_stats()
         hazard = self.hazards_of(lo, hi, count)
-        return self.grown(hazard) if grow else hazard
+        return self.grown(hazard, grid.to_array() == UNKNOWN) if grow else hazard
 
     def hazards_of(self, lo: np.ndarray, hi: np.ndarray, count: np.ndarray) -> np.ndarray:
         """The (ungrown) hazards of per-cell height statistics (a grid's `height_stats()`, or
@@ -167,13 +172,24 @@ class GeometryCheck:
             step = seen & ((up - lo > self.max_step) | (lo - down > self.max_step))
         return spread | step
 
-    def grown(self, hazard: np.ndarray) -> np.ndarray:
-        """`hazard` grown by `grow` cells each way: a step is seen from one side, and its unseen
+    @property
+    def reach(self) -> int:
+        """The most cells a hazard grows by."""
+        return max(self.grow, self.shadow)
+
+    def grown(self, hazard: np.ndarray, unknown: np.ndarray | None = None) -> np.ndarray:
+        """`hazard` grown by `grow` cells each way, and by `shadow` into the cells `unknown`
+        (never seen; same shape) where given: a step is seen from one side, and its unseen
         side (a ditch's near half) lies next to it."""
-        if self.grow == 0:
-            return hazard
-        k = 2 * self.grow + 1
-        return cv2.dilate(hazard.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+        out = hazard
+        if self.grow > 0:
+            k = 2 * self.grow + 1
+            out = cv2.dilate(hazard.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+        if unknown is not None and self.shadow > self.grow:
+            k = 2 * self.shadow + 1
+            far = cv2.dilate(hazard.astype(np.uint8), np.ones((k, k), np.uint8)) > 0
+            out = out | (far & unknown)
+        return out
 
 
 @dataclass
@@ -183,6 +199,25 @@ class MapUpdate:
 
     report: VoxelizeReport
     hazards_added: int
+
+
+OVERHEAD_SLOPE = 0.15  # the ground may rise this much a metre out from the vehicle (hills)
+GROUND_RING = (1.0, 6.0)  # metres from the vehicle whose lowest points are the ground near it
+
+
+def overhead_points(points: np.ndarray, r2: np.ndarray, overhead: float) -> np.ndarray:
+    """(N,) bool: which of `points` ((N, 3), NaN where none) lie `overhead` metres or more above
+    the ground, given each one's squared horizontal distance `r2` from the vehicle. The ground
+    near the vehicle is the 10th percentile of the heights of the points 1 to 6 m out (the
+    bottom of the image sees the ground just ahead), and it may rise by `OVERHEAD_SLOPE` a
+    metre beyond; with fewer than 50 points there, nothing counts as overhead."""
+    z = points[:, 2]
+    ring = (r2 > GROUND_RING[0] ** 2) & (r2 < GROUND_RING[1] ** 2) & np.isfinite(z)
+    if np.count_nonzero(ring) < 50:
+        return np.zeros(len(points), bool)
+    ground = float(np.percentile(z[ring], 10))
+    with np.errstate(invalid="ignore"):
+        return z > ground + overhead + OVERHEAD_SLOPE * np.sqrt(r2)
 
 
 class Mapper:
@@ -195,7 +230,7 @@ class Mapper:
     `Inflation`), which `refresh_costs` brings up to date, returning the cells whose cost
     changed and their costs, for `DStarLite.set_costs`. `geometry` (or None: no geometric
     check) adds hazards; `map_range` and `obstacle_range` (default: `map_range`) bound what is
-    mapped (see `add_frame`)."""
+    mapped, and `overhead` (metres, or None) what counts as overhead (see `add_frame`)."""
 
     def __init__(
         self,
@@ -205,13 +240,19 @@ class Mapper:
         map_range: float,
         obstacle_range: float | None = None,
         inflation: Inflation | None = None,
+        overhead: float | None = None,
     ):
-        for name, v in (("map_range", map_range), ("obstacle_range", obstacle_range)):
-            if v is None and name == "obstacle_range":
+        for name, v in (
+            ("map_range", map_range),
+            ("obstacle_range", obstacle_range),
+            ("overhead", overhead),
+        ):
+            if v is None and name != "map_range":
                 continue
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ValueError(f"{name}: expected a positive number of metres, got {v!r}")
         self.obstacle_range = float(map_range if obstacle_range is None else obstacle_range)
+        self.overhead = None if overhead is None else float(overhead)
         self.grid = grid
         self.inflate = inflate
         self.geometry = geometry
@@ -297,7 +338,9 @@ class Mapper:
         drivable points within
         `map_range` of `origin` (the camera's x, y) and the others within `obstacle_range` (as
         ROS costmaps do: far labels are the least reliable, and a false obstacle ahead costs a
-        detour, while a real one is seen again nearer); marks the geometric check's hazards
+        detour, while a real one is seen again nearer), and leaving out points `overhead` metres
+        or more above the ground (tree crowns a vehicle passes under, as ROS costmaps'
+        `max_obstacle_height` does; see `overhead_points`); marks the geometric check's hazards
         occupied. The planning grid is left to `refresh_planning`."""
         if points.ndim != 3 or points.shape[2] != 3:
             raise ValueError(f"points: expected an (H, W, 3) array, got shape {points.shape}")
@@ -315,6 +358,8 @@ class Mapper:
         )
         if judged is not None:
             far |= ~judged.reshape(-1)
+        if self.overhead is not None:
+            far |= overhead_points(flat, r2, self.overhead)
         flat[far] = np.nan
         report = voxelize(self.grid, flat, labels)
         added = 0
@@ -347,16 +392,18 @@ class Mapper:
         if box[0] >= box[1] or box[2] >= box[3]:
             return 0
         judged = _grow_box(box, 1, (h, w))  # a verdict changes where its neighbours did
-        oy0, oy1, ox0, ox1 = grown_box = _grow_box(judged, geo.grow, (h, w))
-        iy0, iy1, ix0, ix1 = _grow_box(grown_box, geo.grow + 1, (h, w))
+        oy0, oy1, ox0, ox1 = grown_box = _grow_box(judged, geo.reach, (h, w))
+        iy0, iy1, ix0, ix1 = _grow_box(grown_box, geo.reach + 1, (h, w))
         lo, hi, count = g.height_stats()
         core = geo.hazards_of(lo[iy0:iy1, ix0:ix1], hi[iy0:iy1, ix0:ix1], count[iy0:iy1, ix0:ix1])
         jy0, jy1, jx0, jx1 = judged
         self.hazard_core[jy0:jy1, jx0:jx1] = core[jy0 - iy0 : jy1 - iy0, jx0 - ix0 : jx1 - ix0]
         near = self.hazard_core[iy0:iy1, ix0:ix1]
-        grown = geo.grown(near)[oy0 - iy0 : oy1 - iy0, ox0 - ix0 : ox1 - ix0]
+        values = g.to_array()
+        unknown = values[iy0:iy1, ix0:ix1] == UNKNOWN
+        grown = geo.grown(near, unknown)[oy0 - iy0 : oy1 - iy0, ox0 - ix0 : ox1 - ix0]
         self.hazard[oy0:oy1, ox0:ox1] = grown
-        cells = g.to_array()[oy0:oy1, ox0:ox1]
+        cells = values[oy0:oy1, ox0:ox1]
         iy, ix = np.nonzero(grown & (cells != OCCUPIED))
         added = len(g.set_cells(np.column_stack([ix + ox0, iy + oy0]), OCCUPIED))
         self.hazard_cells = int(self.hazard.sum())

@@ -9,9 +9,11 @@ the vehicle's pose into the drivable mask, the map, the global path and the loca
 
 `NavStack` holds that state. Whoever owns the vehicle sets `state` (pose and speed) and `t`
 (seconds) before each `perceive_frame`, and calls `recover()` between ticks while there is no
-trajectory. Faults never raise: a reasoner that raises, times out or finds nothing, or a frame
-with no points, leaves the last good map and mask in place and is recorded (`faults`); the
-speed limit drops to `fault_slowdown` of cruise, and to 0 after `fault_stop_after` seconds.
+trajectory. Faults never raise: a reasoner that raises, times out or gives no usable answer,
+or a frame with no points, leaves the last good map and mask in place and is recorded
+(`faults`); the speed limit drops to `fault_slowdown` of cruise, and to 0 after
+`fault_stop_after` seconds. A reasoner that finds nothing drivable in view has answered: the
+frame is mapped as blocked (and recorded, as "nothing drivable").
 Each stage's time is recorded in `stage_seconds`. Every tunable comes from the configuration it
 is built with (`offroad.config`: `NavConfig`, `PerceptionConfig`, `ControlConfig`).
 """
@@ -46,6 +48,7 @@ from offroad.planner import (
 )
 from offroad.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points
 from offroad.vlm.ask import ask
+from offroad.vlm.parse import FAILURE_NONE
 from offroad.vlm.reasoners import Reasoner
 
 
@@ -58,7 +61,9 @@ class Fault:
     """Something that went wrong during a run, at time `t`."""
 
     t: float
-    kind: str  # "reasoner", "no points", "no global path", "no local plan", "recovery"
+    # "reasoner", "nothing drivable", "no points", "no global path", "no local plan",
+    # "collision ahead", "recovery"
+    kind: str
     message: str
 
 
@@ -158,6 +163,7 @@ class NavStack:
             max_spread=cfg.hazard_spread,
             min_points=cfg.hazard_min_points,
             grow=cfg.hazard_grow,
+            shadow=cfg.hazard_shadow,
         )
         self.mapper = Mapper(
             self.grid,
@@ -166,6 +172,7 @@ class NavStack:
             cfg.map_range,
             cfg.obstacle_range,
             Inflation(cfg.cost_weight, cfg.cost_decay, cfg.cost_reach),
+            cfg.overhead_clearance,
         )
         self.tracker = self._new_tracker(
             propagator or make_propagator("classical", segmenter, flow_width=cfg.track_flow_width)
@@ -209,6 +216,7 @@ class NavStack:
         self.seen_tight_planner = planner(exact, True, unknown_is_obstacle=True)
         # Or forward only, into ground never seen as the camera sees it coming, as a car would.
         self.forward_planner = planner(planned, False, allow_reverse=False)
+        self.forward_stopped_planner = planner(planned, True, allow_reverse=False)
         self.follower = PathFollower(self.bicycle, self.control)
         self.state = VehicleState(*start, speed=0.0, steer=0.0)
         gx, gy = self.grid.world_to_cells(np.array([self.goal]))[0]
@@ -243,10 +251,12 @@ class NavStack:
         self.search_counts: Counter[tuple[str, str]] = Counter()
         # How many times each recovery behaviour ran (see `recover`).
         self.recoveries: Counter[str] = Counter()
+        self.guard_stops = 0  # times the collision monitor braked (see `_guard`)
         # The driven trail, a pose a control step (the way back for `back_up`), and its length.
         self.trail: deque[tuple[float, float, float]] = deque()
         self._trail_length = 0.0
         self._backing_up = False
+        self._backup: np.ndarray | None = None  # the trajectory `back_up` set
         self._footprint = footprint_points(self.vehicle)
         self._fine_footprint = footprint_points(self.vehicle, spacing=cfg.footprint_spacing)
 
@@ -333,6 +343,12 @@ class NavStack:
             raise PerceptionFault(f"{type(e).__name__}: {e}") from e
         finally:
             self._timed("reason", t0)
+        if answer.failure == FAILURE_NONE:
+            # Nothing in view is drivable: an answer, not a failure. The frame is mapped as
+            # blocked and the planners look for another way; as a failure it stopped the
+            # vehicle where it stood, facing the same view, for good.
+            self._fault("nothing drivable", "the reasoner found no drivable area in view")
+            return np.zeros(rgb.shape[:2], bool)
         if answer.failure is not None:
             raise PerceptionFault(answer.failure)
         return answer.mask
@@ -430,8 +446,32 @@ class NavStack:
         driven trail, and while there is no trajectory, `recover`. (The closed loop calls this
         at every control step.)"""
         self._remember_pose()
+        self._guard()
         if self.trajectory is None:
             self.recover()
+
+    def _guard(self) -> None:
+        """The collision monitor (as Nav2's): where the vehicle's exact footprint, carried on
+        along its present motion (speed and steering) for its braking distance plus
+        `guard_margin`, meets an obstacle on the map, the trajectory goes and the vehicle
+        brakes; the next tick plans from where it stands. A plan is collision-free as planned,
+        but the vehicle drives it only as closely as the controller tracks it."""
+        s, b = self.state, self.bicycle
+        if self.trajectory is None or abs(s.speed) < 0.05:
+            return
+        reach = s.speed * s.speed / (2.0 * b.max_decel) + self.config.guard_margin
+        n = max(1, math.ceil(reach / 0.1))
+        ds = math.copysign(reach / n, s.speed)
+        x, y, h = s.pose
+        turn = math.tan(s.steer) / b.wheelbase
+        for _ in range(n):
+            h += ds * turn
+            x, y = x + ds * math.cos(h), y + ds * math.sin(h)
+            if self.tight_planner.collides(self.grid, (x, y, h)):
+                self.trajectory = None
+                self.guard_stops += 1
+                self._fault("collision ahead", f"braking: an obstacle within {reach:.1f} m")
+                return
 
     def idle_until(self, t: float) -> None:
         """The control steps of `dt` from the current `t` to the one nearest `t` (where the
@@ -520,7 +560,7 @@ class NavStack:
         """Adds the vehicle's pose to the driven `trail` (not while backing up along it), which
         keeps its last `trail_length` metres."""
         if self._backing_up:
-            if self.trajectory is not None and self.trajectory[0, 3] < 0:
+            if self.trajectory is not None and self.trajectory is self._backup:
                 return
             self._backing_up = False  # a new plan took over
         pose = self.state.pose
@@ -554,8 +594,8 @@ class NavStack:
             self.trail.pop()  # the trail now ends where the backing up will
         self.trail.append(rows[-1])
         self._trail_length = max(0.0, self._trail_length - length)
-        traj = np.array([(*p, -1.0) for p in rows])
-        self.trajectory = traj
+        traj = _retrace(rows)
+        self.trajectory = self._backup = traj
         self._trajectory_t = self.t
         self._backing_up = True
         self.recoveries["back up"] += 1
@@ -681,22 +721,33 @@ class NavStack:
         self.follower.set_path(self.trajectory)
 
     def _replan_not_blind(self) -> np.ndarray:
-        """A trajectory that does not back up blind: forward only; else on seen ground only;
-        else, when that margin touches an obstacle or a stopped vehicle's turn needs more room
-        than the search found, with the exact footprint and the larger budget on the map freed
-        around the vehicle (as for the way out of a tight spot). NoPathError when none."""
+        """A trajectory that does not back up blind: forward only (with a stopped vehicle's
+        larger budget when it has stopped and the usual one ran out: a turn from a standstill
+        into ground not yet seen, as at a start facing away from the way on); else on seen
+        ground only; else, when that margin touches an obstacle or a stopped vehicle's turn
+        needs more room than the search found, with the exact footprint and the larger budget
+        on the map freed around the vehicle (as for the way out of a tight spot). NoPathError
+        when none."""
         cfg = self.config
+        # A stopped vehicle's long searches (both of them, this once) at most every
+        # `tight_retry`.
+        long = abs(self.state.speed) < cfg.stopped_speed and (
+            self.t - self._tight_at >= cfg.tight_retry
+        )
+        if long:
+            self._tight_at = self.t
         try:
             return self._search(self.forward_planner, "forward")
-        except NoPathError:
-            pass
+        except NoPathError as e:
+            if e.reason == "budget_exhausted" and long:
+                try:
+                    return self._search(self.forward_stopped_planner, "forward stopped")
+                except NoPathError:
+                    pass
         try:
             return self._search(self.seen_planner, "seen")
         except NoPathError as e:
-            stopped = abs(self.state.speed) < cfg.stopped_speed
-            if e.reason != "start_in_collision" and not (
-                stopped and self.t - self._tight_at >= cfg.tight_retry
-            ):
+            if e.reason != "start_in_collision" and not long:
                 raise
         self._tight_at = self.t
         return self._search(self.seen_tight_planner, "seen tight", self._unstuck_grid())
@@ -859,6 +910,18 @@ class NavStack:
         return len(rest) > 1 and not any(
             self.tight_planner.collides(self.grid, p[:3]) for p in rest
         )
+
+
+def _retrace(poses: list[tuple[float, float, float]]) -> np.ndarray:
+    """`poses` (x, y, heading: the driven trail, from the vehicle back) as a trajectory (K, 4)
+    with each row's direction: reverse where the way back runs against the heading (a stretch
+    driven forward), forward where it runs along it (one driven in reverse, as in a turn)."""
+    xyh = np.array(poses, dtype=float)
+    step = np.diff(xyh[:, :2], axis=0)
+    along = step[:, 0] * np.cos(xyh[:-1, 2]) + step[:, 1] * np.sin(xyh[:-1, 2])
+    direction = np.where(along > 0.0, 1.0, -1.0)
+    direction = np.append(direction, direction[-1]) if len(direction) else np.array([-1.0])
+    return np.column_stack([xyh, direction])
 
 
 __all__ = [

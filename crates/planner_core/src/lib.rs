@@ -8,7 +8,9 @@
 //!   [`vehicle`], collision-checked by [`footprint`]); its options' defaults are the one source
 //!   the Python bindings read theirs from, as are [`VehicleParams`]'s.
 //! - [`felzenszwalb`](mod@felzenszwalb): graph-based image segmentation, the classical
-//!   segmenter's inner loop (perception's one per-pixel loop numpy cannot vectorise).
+//!   segmenter's inner loop (perception's one per-pixel loop numpy cannot vectorise), and
+//!   [`regions`]: its region merging, a priority-queue loop over the pieces.
+//! - [`shading`]: the simulated camera's colour step, one loop over the pixels it sees.
 //!
 //! Conventions (shared with the Python package): metres, map frame x east / y north; cell
 //! `ix = floor((x - origin_x) / cell_size)`, `iy = floor((y - origin_y) / cell_size)`, stored
@@ -22,7 +24,9 @@ pub mod felzenszwalb;
 pub mod footprint;
 pub mod grid;
 pub mod hybrid_astar;
+pub mod regions;
 pub mod scenarios;
+pub mod shading;
 pub mod vehicle;
 pub mod voxelize;
 
@@ -31,5 +35,6 @@ pub use error::{Error, NoPathReason, Result};
 pub use felzenszwalb::felzenszwalb;
 pub use grid::{OccupancyGrid, UpdateRule, FREE, OCCUPIED, UNKNOWN};
 pub use hybrid_astar::{HybridAStar, HybridOptions, LocalPlan, LocalStats};
+pub use regions::{merge_regions, MergeRule, Pieces};
 pub use vehicle::VehicleParams;
 pub use voxelize::{voxelize, Coord, Label, VoxelizeReport};

@@ -22,13 +22,11 @@ steps, and for each prompt the segment under it, brought back to the image's siz
 
 from __future__ import annotations
 
-import heapq
-
 import cv2
 import numpy as np
 import scipy.ndimage as ndi
 
-from offroad._planner import felzenszwalb
+from offroad._planner import felzenszwalb, merge_regions
 from offroad.perception.segmenters import check_image, check_points
 
 _VAR_FLOOR = 4.0  # smallest variance (Lab units^2) a segment's colour model may have
@@ -190,95 +188,32 @@ def split_and_merge(
     d = feat.shape[2]
     sums = np.stack([np.bincount(flat, feat[..., k].ravel(), n) for k in range(d)], 1)
     sqs = np.stack([np.bincount(flat, feat[..., k].ravel() ** 2, n) for k in range(d)], 1)
-    # Plain Python floats: the merging loop works on a few hundred pieces one pair at a time.
-    cn = cnt.tolist()
-    sm = sums.tolist()
-    sq = sqs.tolist()
     a, b = _pairs(piece)
     keep = (a != b) & (group[a] == group[b])
     lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
     keys = np.unique(lo * n + hi)
-    nbr: list[set[int]] = [set() for _ in range(n)]
-    for i, j in zip((keys // n).tolist(), (keys % n).tolist(), strict=True):
-        nbr[i].add(j)
-        nbr[j].add(i)
-    seeded = [True] * n
+    pairs = np.column_stack([keys // n, keys % n]).astype(np.int64)
+    seeded = np.ones(n, bool)
     if seeds is not None:
         hit = np.zeros(n, bool)
         hit[piece[seeds]] = True
         live = np.zeros(int(group.max()) + 1, bool)
         live[group[hit]] = True
         # Pieces of coarse segments no seed falls on are dropped anyway: leave them be.
-        seeded = (hit | ~live[group]).tolist()
-
-    def distance(i: int, j: int) -> float:
-        ni, nj, si, sj, qi, qj = cn[i], cn[j], sm[i], sm[j], sq[i], sq[j]
-        total = 0.0
-        for k in range(d):
-            mi, mj = si[k] / ni, sj[k] / nj
-            vi = max(qi[k] / ni - mi * mi, _VAR_FLOOR)
-            vj = max(qj[k] / nj - mj * mj, _VAR_FLOOR)
-            total += (mi - mj) ** 2 / (vi + vj)
-        return total
-
-    def bad(i: int) -> bool:
-        return cn[i] < min_area or not seeded[i]
-
-    version = [0] * n
-    heap = [(distance(i, j), i, j, 0, 0) for i in range(n) for j in nbr[i] if i < j]
-    heapq.heapify(heap)
-    parent = list(range(n))
-    alive = n
-    n_bad = sum(bad(i) for i in range(n))
-
-    def merge(i: int, j: int) -> int:
-        nonlocal alive
-        if cn[j] > cn[i]:
-            i, j = j, i
-        cn[i] += cn[j]
-        sm[i] = [x + y for x, y in zip(sm[i], sm[j], strict=True)]
-        sq[i] = [x + y for x, y in zip(sq[i], sq[j], strict=True)]
-        seeded[i] = seeded[i] or seeded[j]
-        parent[j] = i
-        alive -= 1
-        for k in nbr[j]:
-            if k != i:
-                nbr[k].discard(j)
-                nbr[k].add(i)
-                nbr[i].add(k)
-        nbr[i].discard(j)
-        nbr[j] = set()
-        version[i] += 1
-        for k in nbr[i]:
-            heapq.heappush(heap, (distance(i, k), i, k, version[i], version[k]))
-        return i
-
-    # First the pieces that cannot stay (small, or unseeded), each into its nearest neighbour.
-    deferred = []
-    while heap and n_bad:
-        c, i, j, vi, vj = heapq.heappop(heap)
-        if version[i] != vi or version[j] != vj or parent[i] != i or parent[j] != j:
-            continue
-        bi, bj = bad(i), bad(j)
-        if not (bi or bj):
-            deferred.append((c, i, j, vi, vj))
-            continue
-        r = merge(i, j)
-        n_bad += int(bad(r)) - int(bi) - int(bj)
-    for e in deferred:
-        heapq.heappush(heap, e)
-    # Then the similar ones, and enough others to leave at most max_segments.
-    while heap and (heap[0][0] < split or alive > max_segments):
-        c, i, j, vi, vj = heapq.heappop(heap)
-        if version[i] != vi or version[j] != vj or parent[i] != i or parent[j] != j:
-            continue
-        merge(i, j)
-    root = np.array(parent)
-    while True:
-        up = root[root]
-        if (up == root).all():
-            break
-        root = up
+        seeded = hit | ~live[group]
+    # The merging loop (a priority queue, one pair at a time) runs in the Rust core.
+    f64 = np.float64
+    root = merge_regions(
+        cnt,
+        sums.astype(f64),
+        sqs.astype(f64),
+        seeded,
+        pairs,
+        min_area,
+        split,
+        max_segments,
+        _VAR_FLOOR,
+    )
     _, out = np.unique(root, return_inverse=True)
     return out.reshape(-1)[piece]
 

@@ -47,7 +47,8 @@ How a frame is rendered (numpy and OpenCV, vectorised: no Python loop over pixel
    moves; its fine octave fades with range, a cheap stand-in for mip-mapping), Lambert shading
    from the normal under a fixed sun, and haze with range that reaches the horizon's colour at
    `max_range`; pixels with no return get a sky gradient above the horizon and the hazy
-   horizon colour below it (distant ground is not rendered).
+   horizon colour below it (distant ground is not rendered). This step is one loop over the
+   returns in the Rust core (`offroad._planner.shade`).
 5. Noise: the range of each return is perturbed along its ray by a normal error of standard
    deviation ``noise_a + noise_b * t**2`` (stereo-like), seeded per frame (by the caller's seed
    or Generator, else by `CameraParams.seed` and the pose); points and `depth` are the noisy
@@ -84,6 +85,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from offroad._planner import shade
 from offroad.sim.world import DRIVABLE, Obstacles, Terrain, World
 
 STEP_REL, STEP_MIN, STEP_MAX = 0.015, 0.04, 0.2  # ground samples' spacing (relative, metres)
@@ -319,21 +321,6 @@ def _texture() -> np.ndarray:
     return out
 
 
-def _tex_at(
-    texture: np.ndarray, x: np.ndarray, y: np.ndarray, metres_per_texel: float
-) -> np.ndarray:
-    """`texture` (`_texture`'s; zero mean, unit deviation), nearest texel, at map points
-    (x, y) (1-D float32) at the given scale."""
-    s = np.float32(1.0 / metres_per_texel)
-    n = len(x)
-    out = cv2.remap(
-        texture, _rows(x * s), _rows(y * s), cv2.INTER_NEAREST, borderMode=cv2.BORDER_WRAP
-    )
-    noise = np.multiply(out.reshape(-1)[:n], np.float32(1.0 / 32.0), dtype=np.float32)
-    noise -= np.float32(4.0)
-    return noise
-
-
 def _remap_is_exact() -> bool:
     """Whether cv2.remap interpolates float32 images with float weights (OpenCV 5 does; older
     versions quantise to 1/32 pixel, which would put points up to ~1 cm off a ditch's wall)."""
@@ -510,7 +497,7 @@ class Camera:
         w, h, f, pitch = params.width, params.height, params.focal, params.pitch_deg
         self._rays = _camera_rays(w, h, f, pitch)
         self._strip = _strip(self._rays, f)
-        self._sky = _sky_planes(w, h, f, pitch)
+        self._sky = cv2.merge(_sky_planes(w, h, f, pitch))
         self._texture = _texture()
         self._world: World | None = None
         self._field: _Field | None = None
@@ -1047,7 +1034,7 @@ def _hit_sphere(
 
 def _colour(
     params: CameraParams,
-    sky_planes: list[np.ndarray],
+    sky: np.ndarray,
     texture: np.ndarray,
     lab: np.ndarray,
     trunk: np.ndarray,
@@ -1061,31 +1048,39 @@ def _colour(
     nz: np.ndarray,
 ) -> np.ndarray:
     """The RGB image: the returns (flat pixel indices `ret`, their classes, ranges, points and
-    normals) textured, shaded and hazy, over the sky."""
+    normals) textured, shaded and hazy, over the `sky` ((H, W, 3) uint8), by the Rust core's
+    `shade` (one pass over the returns; the rule is in `planner_core::shading`): the texture
+    at the hit point (vertical surfaces, trunks and rock sides, get it by x + z, y - z), dirt
+    showing through patchy grass where the coarse noise is low, bark on trunks, the fine
+    octave fading with range, Lambert shading under the sun, and haze with range that reaches
+    the horizon's colour at `max_range`."""
     f32 = np.float32
-    # texture at the hit point; vertical surfaces (trunks, rock sides) get it by x + z, y - z
-    tx, ty = px + f32(0.6) * pz, py - f32(0.6) * pz
-    fine = _tex_at(texture, tx, ty, _FINE)
-    coarse = _tex_at(texture, ty + f32(37.0), tx - f32(11.0), _COARSE)
-    look = lab.copy()
-    # patchy grass: dirt shows through where the coarse noise is low
-    look[(lab == Terrain.PATCHY_GRASS) & (coarse + f32(0.35) * fine < f32(-0.35))] = _BARE
-    look[trunk] = _BARK
-    fade = np.clip(f32(1.0) - t * f32(1.0 / 25.0), 0.15, 1.0)
-    tex = f32(1.0) + np.take(_FINE_AMP, look) * fine * fade + np.take(_COARSE_AMP, look) * coarse
-    lambert = np.maximum(nx * SUN[0] + ny * SUN[1] + nz * SUN[2], f32(0.0))
-    shade = (AMBIENT + DIFFUSE * lambert) * f32(1.0 / (AMBIENT + DIFFUSE * SUN[2]))
-    # haze with range, reaching the horizon's at max_range
-    haze = t / (t + f32(HAZE_RANGE))
-    edge = np.clip((t * f32(1.0 / params.max_range) - f32(0.75)) * f32(4.0), 0, 1)
-    np.maximum(haze, edge, out=haze)
-    gain = tex * shade * (f32(1.0) - haze)
-    planes = []
-    for ch, sky in enumerate(sky_planes):
-        plane = sky.copy()
-        col = np.take(_BASE[ch], look) * gain
-        col += HAZE[ch] * haze
-        np.clip(col, 0, 255, out=col)
-        plane.reshape(-1)[ret] = col
-        planes.append(plane)
-    return cv2.merge(planes)
+    c = np.ascontiguousarray
+    return shade(
+        sky,
+        texture,
+        c(ret, np.int64),
+        c(lab, np.uint8),
+        c(trunk, bool),
+        c(t, f32),
+        c(px, f32),
+        c(py, f32),
+        c(pz, f32),
+        c(nx, f32),
+        c(ny, f32),
+        c(nz, f32),
+        _BASE,
+        _FINE_AMP,
+        _COARSE_AMP,
+        fine_scale=float(f32(1.0 / _FINE)),
+        coarse_scale=float(f32(1.0 / _COARSE)),
+        sun=(float(SUN[0]), float(SUN[1]), float(SUN[2])),
+        ambient=float(AMBIENT),
+        diffuse=float(DIFFUSE),
+        haze=(float(HAZE[0]), float(HAZE[1]), float(HAZE[2])),
+        haze_range=float(HAZE_RANGE),
+        max_range=float(params.max_range),
+        bare=_BARE,
+        bark=_BARK,
+        patchy=int(Terrain.PATCHY_GRASS),
+    )
