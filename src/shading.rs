@@ -151,9 +151,18 @@ pub fn shade<'py>(
         normal: [f[4], f[5], f[6]],
     };
     let mut image: Vec<u8> = sky.as_array().iter().copied().collect();
-    let tex: Vec<u8> = texture.as_array().iter().copied().collect();
+    // The texture is read in place (a copy of its 256 kB a frame was most of this call's
+    // overhead); one not contiguous is copied.
+    let copied: Vec<u8>;
+    let tex: &[u8] = match texture.as_slice() {
+        Ok(t) => t,
+        Err(_) => {
+            copied = texture.as_array().iter().copied().collect();
+            &copied
+        }
+    };
     run_detached(py, || {
-        planner_core::shading::shade(&mut image, &tex, size, &model, &returns).map(|_| ())
+        planner_core::shading::shade(&mut image, tex, size, &model, &returns).map(|_| ())
     })?;
     let out = ndarray::Array3::from_shape_vec((shape[0], shape[1], 3), image)
         .map_err(|e| PyValueError::new_err(format!("sky: {e}")))?;

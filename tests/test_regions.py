@@ -11,56 +11,22 @@ import numpy as np
 import pytest
 
 from offroad._planner import felzenszwalb, merge_regions
-from offroad.perception.classical import _VAR_FLOOR, _pairs, split_and_merge
+from offroad.perception.classical import _VAR_FLOOR, Pieces, pieces, split_and_merge
 
 
-def reference_split_and_merge(
-    coarse: np.ndarray,
-    fine: np.ndarray,
-    feat: np.ndarray,
-    min_area: float,
-    split: float,
-    max_segments: int,
-    seeds: tuple[np.ndarray, np.ndarray] | None = None,
-) -> np.ndarray:
-    """Splits the `coarse` segments along the `fine` ones and merges the pieces back, within
-    each coarse segment, most similar neighbours first (Fisher distance of their `feat` means):
-    pieces under `min_area` pixels always (and, with `seeds` (rows, columns), pieces no seed
-    falls on, in coarse segments some seed falls on), others while their distance is under
-    `split` or while more than `max_segments` pieces are left. Returns consecutive labels
-    (0..K-1) of the same shape."""
-    h, w = coarse.shape
-    nf = int(fine.max()) + 1
-    _, piece = np.unique(coarse.astype(np.int64) * nf + fine, return_inverse=True)
-    piece = piece.reshape(h, w)
-    n = int(piece.max()) + 1
-    flat = piece.ravel()
-    group = np.zeros(n, np.int64)
-    group[flat] = coarse.ravel()
-    cnt = np.bincount(flat, minlength=n).astype(np.float64)
-    d = feat.shape[2]
-    sums = np.stack([np.bincount(flat, feat[..., k].ravel(), n) for k in range(d)], 1)
-    sqs = np.stack([np.bincount(flat, feat[..., k].ravel() ** 2, n) for k in range(d)], 1)
+def reference_merge(p: Pieces, min_area: float, split: float, max_segments: int) -> np.ndarray:
+    """The Python merging loop the Rust core replaced, verbatim but for its inputs: each
+    piece's root."""
+    n, d = len(p.counts), p.sums.shape[1]
     # Plain Python floats: the merging loop works on a few hundred pieces one pair at a time.
-    cn = cnt.tolist()
-    sm = sums.tolist()
-    sq = sqs.tolist()
-    a, b = _pairs(piece)
-    keep = (a != b) & (group[a] == group[b])
-    lo, hi = np.minimum(a[keep], b[keep]), np.maximum(a[keep], b[keep])
-    keys = np.unique(lo * n + hi)
+    cn = p.counts.tolist()
+    sm = p.sums.tolist()
+    sq = p.squares.tolist()
     nbr: list[set[int]] = [set() for _ in range(n)]
-    for i, j in zip((keys // n).tolist(), (keys % n).tolist(), strict=True):
+    for i, j in p.pairs.tolist():
         nbr[i].add(j)
         nbr[j].add(i)
-    seeded = [True] * n
-    if seeds is not None:
-        hit = np.zeros(n, bool)
-        hit[piece[seeds]] = True
-        live = np.zeros(int(group.max()) + 1, bool)
-        live[group[hit]] = True
-        # Pieces of coarse segments no seed falls on are dropped anyway: leave them be.
-        seeded = (hit | ~live[group]).tolist()
+    seeded = p.seeded.tolist()
 
     def distance(i: int, j: int) -> float:
         ni, nj, si, sj, qi, qj = cn[i], cn[j], sm[i], sm[j], sq[i], sq[j]
@@ -130,8 +96,7 @@ def reference_split_and_merge(
         if (up == root).all():
             break
         root = up
-    _, out = np.unique(root, return_inverse=True)
-    return out.reshape(-1)[piece]
+    return root
 
 
 def _images(seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -152,9 +117,16 @@ def test_the_rust_loop_merges_as_the_python_one_did(seed: int) -> None:
     max_segments = int(rng.integers(2, 40))
     min_area = float(rng.uniform(0, 60))
     for seeds in (None, (rng.integers(0, 60, 8), rng.integers(0, 90, 8))):
-        got = split_and_merge(coarse, fine, feat, min_area, split, max_segments, seeds)
-        want = reference_split_and_merge(coarse, fine, feat, min_area, split, max_segments, seeds)
-        np.testing.assert_array_equal(got, want)
+        p = pieces(coarse, fine, feat, seeds)
+        args = (p.counts, p.sums, p.squares, p.seeded, p.pairs, min_area, split, max_segments)
+        np.testing.assert_array_equal(
+            merge_regions(*args, _VAR_FLOOR), reference_merge(p, min_area, split, max_segments)
+        )
+        _, want = np.unique(reference_merge(p, min_area, split, max_segments), return_inverse=True)
+        np.testing.assert_array_equal(
+            split_and_merge(coarse, fine, feat, min_area, split, max_segments, seeds),
+            want.reshape(-1)[p.piece],
+        )
 
 
 def test_merge_regions_names_its_bad_arguments() -> None:

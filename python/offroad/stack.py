@@ -251,11 +251,9 @@ class NavStack:
         self.search_counts: Counter[tuple[str, str]] = Counter()
         # How many times each recovery behaviour ran (see `recover`).
         self.recoveries: Counter[str] = Counter()
-        self.guard_stops = 0  # times the collision monitor braked (see `_guard`)
         # The driven trail, a pose a control step (the way back for `back_up`), and its length.
         self.trail: deque[tuple[float, float, float]] = deque()
         self._trail_length = 0.0
-        self._backing_up = False
         self._backup: np.ndarray | None = None  # the trajectory `back_up` set
         self._footprint = footprint_points(self.vehicle)
         self._fine_footprint = footprint_points(self.vehicle, spacing=cfg.footprint_spacing)
@@ -469,7 +467,6 @@ class NavStack:
             x, y = x + ds * math.cos(h), y + ds * math.sin(h)
             if self.tight_planner.collides(self.grid, (x, y, h)):
                 self.trajectory = None
-                self.guard_stops += 1
                 self._fault("collision ahead", f"braking: an obstacle within {reach:.1f} m")
                 return
 
@@ -556,13 +553,16 @@ class NavStack:
         )
         return True
 
+    @property
+    def _backing_up(self) -> bool:
+        """Whether the vehicle follows the trajectory `back_up` set (no new plan took over)."""
+        return self._backup is not None and self.trajectory is self._backup
+
     def _remember_pose(self) -> None:
         """Adds the vehicle's pose to the driven `trail` (not while backing up along it), which
         keeps its last `trail_length` metres."""
         if self._backing_up:
-            if self.trajectory is not None and self.trajectory is self._backup:
-                return
-            self._backing_up = False  # a new plan took over
+            return
         pose = self.state.pose
         if self.trail:
             step_ = math.dist(pose[:2], self.trail[-1][:2])
@@ -597,7 +597,6 @@ class NavStack:
         traj = _retrace(rows)
         self.trajectory = self._backup = traj
         self._trajectory_t = self.t
-        self._backing_up = True
         self.recoveries["back up"] += 1
         self._fault("recovery", f"backing up {length:.1f} m along the driven trail")
         self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)

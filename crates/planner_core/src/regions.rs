@@ -309,6 +309,22 @@ fn max(a: f64, b: f64) -> f64 {
 mod tests {
     use super::*;
 
+    fn merged(
+        (counts, sums, squares, pairs): (&[f64], &[f64], &[f64], &[(u32, u32)]),
+        seeded: &[bool],
+        rule: MergeRule,
+    ) -> Result<Vec<u32>> {
+        let pieces = Pieces {
+            counts,
+            sums,
+            squares,
+            dims: 1,
+            seeded,
+            pairs,
+        };
+        merge_regions(&pieces, rule)
+    }
+
     fn rule(min_area: f64, split: f64, max_segments: usize) -> MergeRule {
         MergeRule {
             min_area,
@@ -334,20 +350,12 @@ mod tests {
     fn merges_the_similar_neighbours_and_keeps_the_different_apart() {
         let (c, s, q, p) = row();
         let seeded = vec![true; 4];
-        let pieces = Pieces {
-            counts: &c,
-            sums: &s,
-            squares: &q,
-            dims: 1,
-            seeded: &seeded,
-            pairs: &p,
-        };
-        let root = merge_regions(&pieces, rule(0.0, 1.0, 100)).unwrap();
+        let root = merged((&c, &s, &q, &p), &seeded, rule(0.0, 1.0, 100)).unwrap();
         assert_eq!(root[0], root[1]);
         assert_eq!(root[2], root[3]);
         assert_ne!(root[0], root[2]);
         // max_segments = 1 merges everything
-        let all = merge_regions(&pieces, rule(0.0, 0.0, 1)).unwrap();
+        let all = merged((&c, &s, &q, &p), &seeded, rule(0.0, 0.0, 1)).unwrap();
         assert!(all.iter().all(|&r| r == all[0]));
     }
 
@@ -357,18 +365,10 @@ mod tests {
         c[3] = 10.0;
         let mut seeded = vec![true; 4];
         seeded[2] = false;
-        let pieces = Pieces {
-            counts: &c,
-            sums: &s,
-            squares: &q,
-            dims: 1,
-            seeded: &seeded,
-            pairs: &p,
-        };
-        let root = merge_regions(&pieces, rule(0.0, 0.0, 100)).unwrap();
+        let root = merged((&c, &s, &q, &p), &seeded, rule(0.0, 0.0, 100)).unwrap();
         assert_eq!(root[2], root[3]); // the unseeded piece joins its nearest neighbour
         assert_ne!(root[0], root[1]); // split = 0: nothing else merges
-        let small = merge_regions(&pieces, rule(25.0, 0.0, 100)).unwrap();
+        let small = merged((&c, &s, &q, &p), &seeded, rule(25.0, 0.0, 100)).unwrap();
         // every piece (10 pixels) and every pair (20) is under min_area: one segment is left
         assert!(small.iter().all(|&r| r == small[0]));
     }
@@ -377,42 +377,14 @@ mod tests {
     fn bad_input_is_an_error_naming_the_argument() {
         let (c, s, q, _) = row();
         let seeded = vec![true; 4];
-        let bad_pair = [(0u32, 9u32)];
-        let pieces = Pieces {
-            counts: &c,
-            sums: &s,
-            squares: &q,
-            dims: 1,
-            seeded: &seeded,
-            pairs: &bad_pair,
+        let error = |counts: &[f64], seeded: &[bool], pairs: &[(u32, u32)]| {
+            merged((counts, &s, &q, pairs), seeded, rule(0.0, 1.0, 10))
+                .unwrap_err()
+                .to_string()
         };
-        let err = merge_regions(&pieces, rule(0.0, 1.0, 10)).unwrap_err();
-        assert!(err.to_string().contains("pairs"), "{err}");
-        let short = vec![true; 3];
-        let pieces = Pieces {
-            counts: &c,
-            sums: &s,
-            squares: &q,
-            dims: 1,
-            seeded: &short,
-            pairs: &[],
-        };
-        assert!(merge_regions(&pieces, rule(0.0, 1.0, 10))
-            .unwrap_err()
-            .to_string()
-            .contains("seeded"));
-        let zero = vec![0.0; 4];
-        let pieces = Pieces {
-            counts: &zero,
-            sums: &s,
-            squares: &q,
-            dims: 1,
-            seeded: &seeded,
-            pairs: &[],
-        };
-        assert!(merge_regions(&pieces, rule(0.0, 1.0, 10))
-            .unwrap_err()
-            .to_string()
-            .contains("counts"));
+        let err = error(&c, &seeded, &[(0, 9)]);
+        assert!(err.contains("pairs"), "{err}");
+        assert!(error(&c, &[true; 3], &[]).contains("seeded"));
+        assert!(error(&[0.0; 4], &seeded, &[]).contains("counts"));
     }
 }

@@ -22,6 +22,8 @@ steps, and for each prompt the segment under it, brought back to the image's siz
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 import scipy.ndimage as ndi
@@ -161,21 +163,30 @@ def _pairs(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate([x.ravel() for x in a]), np.concatenate([x.ravel() for x in b])
 
 
-def split_and_merge(
+@dataclass(frozen=True)
+class Pieces:
+    """The coarse segments split along the fine ones: each pixel's `piece` (H, W), and per
+    piece its pixel count, feature sums and sums of squares ((N,), (N, D), (N, D) float64),
+    whether it may stay unmerged for its seeds (`seeded`, (N,) bool), and the neighbouring
+    pairs within one coarse segment ((M, 2) int64, each once, lower first)."""
+
+    piece: np.ndarray
+    counts: np.ndarray
+    sums: np.ndarray
+    squares: np.ndarray
+    seeded: np.ndarray
+    pairs: np.ndarray
+
+
+def pieces(
     coarse: np.ndarray,
     fine: np.ndarray,
     feat: np.ndarray,
-    min_area: float,
-    split: float,
-    max_segments: int,
     seeds: tuple[np.ndarray, np.ndarray] | None = None,
-) -> np.ndarray:
-    """Splits the `coarse` segments along the `fine` ones and merges the pieces back, within
-    each coarse segment, most similar neighbours first (Fisher distance of their `feat` means):
-    pieces under `min_area` pixels always (and, with `seeds` (rows, columns), pieces no seed
-    falls on, in coarse segments some seed falls on), others while their distance is under
-    `split` or while more than `max_segments` pieces are left. Returns consecutive labels
-    (0..K-1) of the same shape."""
+) -> Pieces:
+    """The `Pieces` of `coarse` split along `fine`, with the `feat` statistics; with `seeds`
+    (rows, columns), a piece no seed falls on, in a coarse segment some seed falls on, is not
+    `seeded`."""
     h, w = coarse.shape
     nf = int(fine.max()) + 1
     _, piece = np.unique(coarse.astype(np.int64) * nf + fine, return_inverse=True)
@@ -201,21 +212,32 @@ def split_and_merge(
         live[group[hit]] = True
         # Pieces of coarse segments no seed falls on are dropped anyway: leave them be.
         seeded = hit | ~live[group]
-    # The merging loop (a priority queue, one pair at a time) runs in the Rust core.
     f64 = np.float64
+    return Pieces(piece, cnt, sums.astype(f64), sqs.astype(f64), seeded, pairs)
+
+
+def split_and_merge(
+    coarse: np.ndarray,
+    fine: np.ndarray,
+    feat: np.ndarray,
+    min_area: float,
+    split: float,
+    max_segments: int,
+    seeds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """Splits the `coarse` segments along the `fine` ones and merges the pieces back, within
+    each coarse segment, most similar neighbours first (Fisher distance of their `feat` means):
+    pieces under `min_area` pixels always (and, with `seeds` (rows, columns), pieces no seed
+    falls on, in coarse segments some seed falls on), others while their distance is under
+    `split` or while more than `max_segments` pieces are left. Returns consecutive labels
+    (0..K-1) of the same shape."""
+    p = pieces(coarse, fine, feat, seeds)
+    # The merging loop (a priority queue, one pair at a time) runs in the Rust core.
     root = merge_regions(
-        cnt,
-        sums.astype(f64),
-        sqs.astype(f64),
-        seeded,
-        pairs,
-        min_area,
-        split,
-        max_segments,
-        _VAR_FLOOR,
+        p.counts, p.sums, p.squares, p.seeded, p.pairs, min_area, split, max_segments, _VAR_FLOOR
     )
     _, out = np.unique(root, return_inverse=True)
-    return out.reshape(-1)[piece]
+    return out.reshape(-1)[p.piece]
 
 
 def refine_boundaries(seg: np.ndarray, lab: np.ndarray, big: np.ndarray) -> np.ndarray:
