@@ -309,8 +309,11 @@ fn max(a: f64, b: f64) -> f64 {
 mod tests {
     use super::*;
 
+    /// Counts, sums, squares and pairs, borrowed.
+    type Borrowed<'a> = (&'a [f64], &'a [f64], &'a [f64], &'a [(u32, u32)]);
+
     fn merged(
-        (counts, sums, squares, pairs): (&[f64], &[f64], &[f64], &[(u32, u32)]),
+        (counts, sums, squares, pairs): Borrowed<'_>,
         seeded: &[bool],
         rule: MergeRule,
     ) -> Result<Vec<u32>> {
