@@ -199,17 +199,92 @@ def test_backing_up_retraces_a_stretch_driven_in_reverse_forwards() -> None:
 
 
 def test_a_plan_that_backs_into_ground_never_seen_is_refused() -> None:
-    # Nothing seen behind the vehicle: backing up over it is blind, whatever its length.
+    # Nothing seen behind the vehicle: backing up over it is blind past `blind_backup` (a
+    # short nudge back, as a three-point turn's, is taken).
     free = np.ones((N, N), bool)
     world = world_of(free)
     scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
     nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
     back = np.array([(60.0 - 0.1 * k, 60.0, 0.0, -1.0) for k in range(12)])
-    assert nav.config.blind_backup == 0.0
+    assert nav.config.blind_backup == pytest.approx(0.6)
     assert nav._reverses_blind(back)  # 1.1 m over never-seen cells
+    assert not nav._reverses_blind(back[:6])  # 0.5 m
+    strict = KnownMap(
+        world,
+        scen,
+        make_segmenter("classical"),
+        make_reasoner("oracle"),
+        config=NavConfig(blind_backup=0.0),
+    )
+    assert strict._reverses_blind(back[:6])
     g = nav.grid
     cells = g.world_to_cells(
         np.array([(x, y) for x in np.arange(56.0, 61.0, 0.1) for y in np.arange(58.8, 61.3, 0.1)])
     )
     g.set_cells(np.unique(cells, axis=0), FREE)  # now seen, and free
     assert not nav._reverses_blind(back)
+
+
+def test_backing_up_passes_labels_mapped_on_the_driven_trail() -> None:
+    # The vehicle drove east along y = 60 with its nose under a crown that the labels then
+    # mapped as an obstacle in front of and over its nose: the way back along the trail is
+    # still clear (it stood at every pose of it), though the map's labels say otherwise; a
+    # hazard of the geometric check does block it.
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav.perceive()
+    for x in np.arange(54.0, 60.0, 0.5):
+        nav.trail.append((float(x), 60.0, 0.0))
+    nav.trail.append(nav.state.pose)
+    g = nav.grid
+    nose = nav.vehicle.length - nav.vehicle.rear_overhang
+    label = g.world_to_cells(
+        np.array(
+            [(x, y) for x in np.arange(60.0 + nose - 0.3, 64.0, 0.1) for y in (59.6, 60.0, 60.4)]
+        )
+    )
+    g.set_cells(np.unique(label, axis=0), OCCUPIED)
+    assert nav.tight_planner.collides(g, nav.state.pose)  # the nose is in the labels' obstacle
+    assert nav.back_up()
+    tr = nav.trajectory
+    assert tr is not None and (tr[:-1, 3] == -1.0).all() and tr[-1, 0] < 57.0
+    assert nav._still_clear(tr)  # kept while it is driven, not dropped for the labels
+    # A hazard on the way back stops it there.
+    nav2 = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav2.perceive()
+    nav2.trail.extend(nav.trail)
+    nav2.mapper.hazard_core[300, 280:283] = True  # x = 56.0 to 56.6 m, y = 60 m
+    nav2.grid.set_cells(np.array([(280, 300), (281, 300), (282, 300)]), OCCUPIED)
+    assert nav2.back_up()
+    assert nav2.trajectory is not None
+    assert nav2.trajectory[-1, 0] - nav2.vehicle.rear_overhang > 56.5
+
+
+def test_recoveries_escalate_where_the_vehicle_stays() -> None:
+    # Stopped with label obstacles around: the first recovery forgets them; where the
+    # reasoner's answer maps them again and the vehicle has not moved, the next backs up.
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav.perceive()
+    for x in np.arange(52.0, 60.0, 0.5):
+        nav.trail.append((float(x), 60.0, 0.0))
+    nav.trail.append(nav.state.pose)
+    labels = np.array([(310, 300), (311, 300)])
+    after = nav.config.recovery_after
+
+    def blocked() -> None:
+        nav.grid.set_cells(labels, OCCUPIED)
+        nav.trajectory = None
+        nav.blocked_since = nav.t - after - 0.1
+
+    blocked()
+    nav.recover()
+    assert nav.recoveries == {"forget labels": 1}
+    blocked()
+    nav.recover()
+    assert nav.recoveries == {"forget labels": 1, "back up": 1}
+    assert nav.trajectory is not None and (nav.trajectory[:-1, 3] == -1.0).all()

@@ -114,13 +114,14 @@ class NavConfig:
     obstacle_distance: float = 1.0  # metres from the footprint at which that cost falls to 0
     recovery_after: float = 3.0  # seconds without a plan before label obstacles nearby go
     recovery_radius: float = 12.0  # metres around the vehicle whose label obstacles go
+    recovery_moved: float = 2.0  # metres: nearer where they last went, back up instead
     backup_distance: float = 4.0  # metres a recovery backs up along the driven trail, at most
     backup_min: float = 0.8  # metres: a shorter clear way back is not taken
     backup_speed: float = 1.0  # m/s while backing up
     backup_follow: float = 1.5  # metres: a global path this near the trail leads back along it
     trail_length: float = 30.0  # metres of driven trail kept for backing up
     guard_margin: float = 0.3  # metres past the braking distance the collision monitor looks
-    blind_backup: float = 0.0  # metres a plan may back up over ground never seen
+    blind_backup: float = 0.6  # metres a plan may back up over ground never seen
     fault_slowdown: float = 0.5  # speed factor while perception is failing
     fault_stop_after: float = 3.0  # seconds of failing perception before the vehicle stops
     track_agreement: float = 0.9  # the tracker asks again below this agreement (IoU)
@@ -161,6 +162,7 @@ class NavConfig:
             "unknown_cost",
             "trail_length",
             "guard_margin",
+            "recovery_moved",
             "obstacle_distance",
             "stopped_speed",
             "tight_retry",

@@ -255,6 +255,7 @@ class NavStack:
         self.trail: deque[tuple[float, float, float]] = deque()
         self._trail_length = 0.0
         self._backup: np.ndarray | None = None  # the trajectory `back_up` set
+        self._forgot_at: tuple[float, float] | None = None  # where labels were last forgotten
         self._footprint = footprint_points(self.vehicle)
         self._fine_footprint = footprint_points(self.vehicle, spacing=cfg.footprint_spacing)
 
@@ -462,10 +463,12 @@ class NavStack:
         ds = math.copysign(reach / n, s.speed)
         x, y, h = s.pose
         turn = math.tan(s.steer) / b.wheelbase
+        # Backing up along the driven trail, only hazards count (see `_hazard_grid`).
+        grid = self._hazard_grid() if self._backing_up else self.grid
         for _ in range(n):
             h += ds * turn
             x, y = x + ds * math.cos(h), y + ds * math.sin(h)
-            if self.tight_planner.collides(self.grid, (x, y, h)):
+            if self.tight_planner.collides(grid, (x, y, h)):
                 self.trajectory = None
                 self._fault("collision ahead", f"braking: an obstacle within {reach:.1f} m")
                 return
@@ -491,7 +494,10 @@ class NavStack:
           `recovery_radius` of the vehicle go, and the tracker's memory with them, so that the
           next tick asks the reasoner again and the next frames map them anew (a wrong answer,
           carried from frame to frame by the tracker, can otherwise hold the vehicle for good);
-        - with none to forget, back up `backup_distance` along the trail, for room to turn."""
+        - with none to forget, or where labels were forgotten already (within
+          `recovery_moved` of here: the reasoner gave the same answer again), back up
+          `backup_distance` along the trail, for room to turn. Recoveries escalate as ROS
+          navigation's do: a vehicle that stays put gets the next behaviour, not the same one."""
         cfg = self.config
         if self.trajectory is not None:
             self.blocked_since = None
@@ -505,9 +511,15 @@ class NavStack:
         back = self._path_back_along_trail()
         if back > 0 and self.back_up(max(back, cfg.backup_distance)):
             return  # a dead end: the way on is the way back
-        if self.forget_labels():
+        here = (self.state.x, self.state.y)
+        again = (
+            self._forgot_at is not None and math.dist(here, self._forgot_at) < cfg.recovery_moved
+        )
+        if not again and self.forget_labels():
+            self._forgot_at = here
             return
-        self.back_up(cfg.backup_distance)
+        if not self.back_up(cfg.backup_distance) and again:
+            self.forget_labels()  # no way back: asking again is all that is left
 
     def _path_back_along_trail(self) -> float:
         """How many metres of the driven trail, from the vehicle back, the global path runs
@@ -584,9 +596,10 @@ class NavStack:
         limit = cfg.backup_distance if distance is None else distance
         # With the planning margin around the footprint where there is room (the controller
         # tracks a reversed path less closely), else the exact footprint.
-        rows, passed, length = self._trail_back(limit, self.local_planner)
+        grid = self._hazard_grid()
+        rows, passed, length = self._trail_back(limit, self.local_planner, grid)
         if length < cfg.backup_min:
-            rows, passed, length = self._trail_back(limit, self.tight_planner)
+            rows, passed, length = self._trail_back(limit, self.tight_planner, grid)
         if length < cfg.backup_min:
             self._fault("recovery", f"no clear way back along the trail ({length:.1f} m)")
             return False
@@ -603,11 +616,20 @@ class NavStack:
         self.follower.set_path(traj)
         return True
 
+    def _hazard_grid(self) -> OccupancyGrid:
+        """A copy of the map whose obstacles are the geometric check's own hazards only: what
+        can block the way back along the driven trail. The vehicle stood at every pose of it,
+        so labels mapped there since (a crown or tall grass its nose passed under or over, a
+        wrong answer) do not."""
+        cells = self.grid.to_array()
+        cells[(cells == OCCUPIED) & ~self.mapper.hazard_core] = FREE
+        return OccupancyGrid.from_array(cells, self.grid.cell_size, self.grid.origin)
+
     def _trail_back(
-        self, limit: float, checker: HybridAStar
+        self, limit: float, checker: HybridAStar, grid: OccupancyGrid
     ) -> tuple[list[tuple[float, float, float]], int, float]:
         """The poses back along the driven trail from the vehicle, every 0.1 m, up to `limit`
-        metres and as far as `checker`'s footprint stays clear on the map; how many trail poses
+        metres and as far as `checker`'s footprint stays clear on `grid`; how many trail poses
         that passes, and its length."""
         poses = [self.state.pose, *reversed(self.trail)]
         rows: list[tuple[float, float, float]] = [poses[0]]
@@ -623,7 +645,7 @@ class NavStack:
             for i in range(1, n + 1):
                 f = i / n
                 pose = (x0 + f * (x1 - x0), y0 + f * (y1 - y0), h0 + f * dh)
-                if length + d / n > limit or checker.collides(self.grid, pose):
+                if length + d / n > limit or checker.collides(grid, pose):
                     return rows, passed, length
                 rows.append(pose)
                 length += d / n
@@ -906,9 +928,9 @@ class NavStack:
             return False
         d = np.hypot(trajectory[:, 0] - self.state.x, trajectory[:, 1] - self.state.y)
         rest = trajectory[int(np.argmin(d)) :: self.config.clear_check_stride]
-        return len(rest) > 1 and not any(
-            self.tight_planner.collides(self.grid, p[:3]) for p in rest
-        )
+        # The way back along the trail is checked as `back_up` checked it.
+        grid = self._hazard_grid() if trajectory is self._backup else self.grid
+        return len(rest) > 1 and not any(self.tight_planner.collides(grid, p[:3]) for p in rest)
 
 
 def _retrace(poses: list[tuple[float, float, float]]) -> np.ndarray:
