@@ -10,13 +10,15 @@
 //! - [`felzenszwalb`](mod@felzenszwalb): graph-based image segmentation, the classical
 //!   segmenter's inner loop (perception's one per-pixel loop numpy cannot vectorise), and
 //!   [`regions`]: its region merging, a priority-queue loop over the pieces.
-//! - [`shading`]: the simulated camera's colour step, one loop over the pixels it sees.
+//! - [`camera_ground`]: the simulated camera's ground march, one loop over the level strip's
+//!   columns and their pixels; [`shading`]: its colour step, one loop over the pixels it sees.
 //!
 //! Conventions (shared with the Python package): metres, map frame x east / y north; cell
 //! `ix = floor((x - origin_x) / cell_size)`, `iy = floor((y - origin_y) / cell_size)`, stored
 //! row-major as `[iy * width + ix]`. Every fallible call returns [`Error`]; nothing here panics
 //! on any input.
 
+pub mod camera_ground;
 pub mod curves;
 pub mod dstar;
 pub mod error;
