@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 
 mod args;
 mod arrays;
+mod camera_ground;
 mod dstar;
 mod errors;
 mod grid;
@@ -34,6 +35,7 @@ fn _planner(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(segment::felzenszwalb, m)?)?;
     m.add_function(wrap_pyfunction!(segment::merge_regions, m)?)?;
     m.add_function(wrap_pyfunction!(shading::shade, m)?)?;
+    m.add_function(wrap_pyfunction!(camera_ground::ground_march, m)?)?;
     m.add("PlannerError", m.py().get_type::<errors::PlannerError>())?;
     m.add("NoPathError", m.py().get_type::<errors::NoPathError>())?;
     Ok(())

@@ -26,6 +26,7 @@ __all__ = [
     "felzenszwalb",
     "merge_regions",
     "shade",
+    "ground_march",
     "PlannerError",
     "NoPathError",
 ]
@@ -363,3 +364,35 @@ def shade(
     patchy: int,
 ) -> npt.NDArray[np.uint8]:
     """The simulated camera's colour step: the (H, W, 3) uint8 image."""
+
+def ground_march(
+    height: npt.NDArray[np.float32],
+    tau: npt.NDArray[np.float64],
+    col: npt.NDArray[np.int64],
+    zeta: npt.NDArray[np.float32],
+    hxy: npt.NDArray[np.float32],
+    a: npt.NDArray[np.float32],
+    b: npt.NDArray[np.float32],
+    dz: npt.NDArray[np.float32],
+    *,
+    inv: float,
+    off: tuple[float, float],
+    origin: tuple[float, float, float],
+    heading: float,
+    mount_height: float,
+    max_range: float,
+    step_rel: float,
+    step_min: float,
+    step_max: float,
+    step_far: float,
+    step_rel_far: float,
+    newton_steps: int,
+    newton_tol: float,
+    bracket: float,
+    fallback_slack: float,
+    fallback_steps: int,
+) -> tuple[
+    npt.NDArray[np.int64], npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32]
+]:
+    """The simulated camera's ground march: the ground pixels' positions in the strip's order,
+    their ranges and their rays' map-frame x and y."""
