@@ -9,8 +9,8 @@ ahead of the rear axle along the heading, `mount_height` above the ground point 
 axle, pitched `pitch_deg` down, with no roll: the vehicle is taken as level (its body does not
 pitch or roll with the terrain).
 
-How a frame is rendered (numpy and OpenCV, vectorised: no Python loop over pixels or samples;
-`offroad bench camera` times it):
+How a frame is rendered (the ground march and the colour in the Rust core, the rest numpy and
+OpenCV, vectorised: no Python loop over pixels or samples; `offroad bench camera` times it):
 
 1. Ground, marched in a level strip (a y-buffer, as "voxel space" renderers do, but exact for
    a pitched camera). A level camera's image columns are vertical planes through the camera; a
@@ -19,12 +19,12 @@ How a frame is rendered (numpy and OpenCV, vectorised: no Python loop over pixel
    camera model, to the strip column nearest its ray's azimuth and sorted by (column, its
    ray's depression). Each frame, the terrain is sampled along every strip column at K
    horizontal distances (1.5 % of the distance apart, at least 4 cm and at most 20 cm out to
-   20 m, 1 % beyond; K is about 250), all columns at once as a (K, Wv) array, each sample
-   turned into the tangent of its depression seen from the camera; the running minimum over K
-   (nearest first) is the y-buffer: the ray of depression zeta first passes below the ground at
-   the first sample whose running minimum is at most zeta. `np.searchsorted` of all pixels'
-   keys (column, -zeta) into the running minima's (a few strip columns at a time) finds that
-   sample for every pixel; pixels with none see no ground (sky, or ground past the range).
+   20 m, 1 % beyond; K is about 250), each sample turned into the tangent of its depression
+   seen from the camera; the running minimum over K (nearest first) is the y-buffer: the ray of
+   depression zeta first passes below the ground at the first sample whose running minimum is
+   at most zeta. The column's pixels, in order of descending depression, find that sample by
+   walking the running minima with one pointer; pixels with none see no ground (sky, or ground
+   past the range).
 2. Each ground pixel is then solved on its own ray: the ray crosses the segment between that
    sample and the one before it, and that crossing is kept where the ray's height above the
    terrain there is within `NEWTON_TOL` (1 mm; most pixels). Elsewhere, Newton steps on
@@ -34,8 +34,11 @@ How a frame is rendered (numpy and OpenCV, vectorised: no Python loop over pixel
    bracket, e.g. grazing a trail's 5 cm edge or a crest the strip column saw a little higher)
    are searched in a wider window along the ray, then on to the range, and bisected; a ray
    that meets no ground there has no ground return. The point is o + t d: on the pixel's ray,
-   and on the terrain to `NEWTON_TOL`. Its label is the world's terrain class at that point;
-   its shading normal comes from the height field's central differences.
+   and on the terrain to `NEWTON_TOL`. Steps 1 and 2 are one loop over the strip columns and
+   their pixels in the Rust core (`offroad._planner.ground_march`, heights bilinear between
+   sample centres and clamped at the border, as `World.height_at` gives them). A ground
+   point's label is the world's terrain class there; its shading normal comes from the height
+   field's central differences.
 3. Rocks (yawed boxes) and trees (a trunk cylinder and a spherical crown) are culled to those
    within range and not behind the camera; each one's bounding box (clipped to the near plane)
    is projected to a pixel rectangle and only that rectangle's rays are cast (slab test,
@@ -60,9 +63,9 @@ sees its far wall down to about W * H / d below the rim (1.4 m * 1.8 m / 10 m = 
 m, on level ground) and its floor only from closer than about W * H / depth (3 m for the
 0.8 m deep ditch); the renderer matches a brute-force ray march there (tests/test_camera.py).
 
-Height lookups go through cv2.remap (bilinear, float weights in OpenCV 5; where an older
-OpenCV quantises the weights, the numpy path is used instead): one pass in C per lookup, where
-numpy's gathers build index and weight arrays first.
+The ground points' classes and normals are looked up through cv2.remap (float weights in
+OpenCV 5; where an older OpenCV quantises them, `World.terrain_at` gives the classes instead):
+one pass in C per lookup, where numpy's gathers build index and weight arrays first.
 
 Approximations: a pixel's ray is marched in the strip column nearest its azimuth, up to half a
 column (half a pixel) away; ground features narrower than the sample spacing can be missed,
@@ -85,7 +88,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from offroad._planner import shade
+from offroad._planner import ground_march, shade
 from offroad.sim.world import DRIVABLE, Obstacles, Terrain, World
 
 STEP_REL, STEP_MIN, STEP_MAX = 0.015, 0.04, 0.2  # ground samples' spacing (relative, metres)
@@ -323,7 +326,8 @@ def _texture() -> np.ndarray:
 
 def _remap_is_exact() -> bool:
     """Whether cv2.remap interpolates float32 images with float weights (OpenCV 5 does; older
-    versions quantise to 1/32 pixel, which would put points up to ~1 cm off a ditch's wall)."""
+    versions quantise to 1/32 pixel, which would give ground points near a sample's edge the
+    class across it)."""
     img = np.array([[0.0, 1.0], [0.0, 1.0]], np.float32)
     u = np.array([[0.3]], np.float32)
     out = cv2.remap(img, u, np.zeros_like(u), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -346,9 +350,9 @@ def _rows(a: np.ndarray) -> np.ndarray:
 
 
 class _Field:
-    """A world's height field, sampled as `World.height_at` does (bilinear between sample
-    centres, clamped at the border), with its exact gradient (the bilinear patch's): through
-    cv2.remap (one pass in C) when it is exact, else numpy."""
+    """A world's height field as the ground march reads it (`z`, and the scale and offsets that
+    turn map metres into sample coordinates), with what the ground points' classes and shading
+    normals are looked up in."""
 
     def __init__(self, world: World) -> None:
         z = np.ascontiguousarray(world.height, np.float32)
@@ -358,13 +362,6 @@ class _Field:
             np.float32(-world.origin[0] / world.resolution - 0.5),
             np.float32(-world.origin[1] / world.resolution - 0.5),
         )
-        self.shape = z.shape
-        # forward differences (per metre): the patch's d/dx is linear in v between rows i and
-        # i + 1 at column floor(u), its d/dy linear in u at row floor(v)
-        self.dzdx = np.zeros_like(z)
-        self.dzdx[:, :-1] = (z[:, 1:] - z[:, :-1]) * self.inv
-        self.dzdy = np.zeros_like(z)
-        self.dzdy[:-1] = (z[1:] - z[:-1]) * self.inv
         # smooth slopes for shading (central differences, bilinear between sample centres)
         gy, gx = np.gradient(z.astype(np.float64), world.resolution)
         self.slope_x: np.ndarray = np.asarray(gx, np.float32)
@@ -397,51 +394,6 @@ class _Field:
         inv = np.float32(1.0) / np.sqrt(gx * gx + gy * gy + np.float32(1.0))
         return gx * inv, gy * inv, inv
 
-    def sample(
-        self, x: np.ndarray, y: np.ndarray, grad: bool = True
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        """Height at (x, y) (float32 arrays of one shape) and, with `grad`, d/dx and d/dy."""
-        n, m = self.shape
-        u = x * self.inv + self.off[0]
-        v = y * self.inv + self.off[1]
-        if not self.exact:
-            return self._numpy(u, v, grad)
-        np.clip(u, 0, m - 1.001, out=u)
-        np.clip(v, 0, n - 1.001, out=v)
-        shape = x.shape
-        u2, v2 = _rows(u), _rows(v)
-        size = x.size
-
-        def look(img: np.ndarray, mu: np.ndarray, mv: np.ndarray) -> np.ndarray:
-            out = cv2.remap(img, mu, mv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            return out.reshape(-1)[:size].reshape(shape)
-
-        h = look(self.z, u2, v2)
-        if not grad:
-            return h, None, None
-        return h, look(self.dzdx, np.floor(u2), v2), look(self.dzdy, u2, np.floor(v2))
-
-    def _numpy(
-        self, u: np.ndarray, v: np.ndarray, grad: bool
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-        n, m = self.shape
-        np.clip(u, 0, m - 1.001, out=u)
-        np.clip(v, 0, n - 1.001, out=v)
-        ju, iv = np.floor(u), np.floor(v)
-        fu, fv = u - ju, v - iv
-        k = iv.astype(np.intp) * m + ju.astype(np.intp)
-        z = self.z.reshape(-1)
-        a, b, c, d = z[k], z[k + 1], z[k + m], z[k + m + 1]
-        top = a + (b - a) * fu
-        h = top + ((c + (d - c) * fu) - top) * fv
-        if not grad:
-            return h, None, None
-        return (
-            h,
-            ((b - a) + (d - c - b + a) * fv) * self.inv,
-            ((c - a) + (d - c - b + a) * fu) * self.inv,
-        )
-
 
 def _rng_for(params: CameraParams, pose: CameraPose, rng: object) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
@@ -452,19 +404,6 @@ def _rng_for(params: CameraParams, pose: CameraPose, rng: object) -> np.random.G
     if isinstance(rng, int) and not isinstance(rng, bool) and rng >= 0:
         return np.random.default_rng(rng)
     raise ValueError(f"rng: expected None, a non-negative seed or a numpy Generator, got {rng!r}")
-
-
-def _march_distances(near: float, far: float) -> np.ndarray:
-    """Distances of the ground samples along a strip column, from `near` to `far`: the step
-    STEP_REL of the distance, but at least STEP_MIN and at most STEP_MAX up to STEP_FAR metres,
-    and STEP_REL_FAR of the distance beyond."""
-    out = [near]
-    r = near
-    while r < far:
-        step = min(max(STEP_REL * r, STEP_MIN), STEP_MAX) if r < STEP_FAR else STEP_REL_FAR * r
-        r += step
-        out.append(r)
-    return np.array(out, np.float32)
 
 
 @dataclass(frozen=True)
@@ -603,23 +542,16 @@ def render(
     return Camera(params).render(world, pose, rng)
 
 
-_BIG = 256.0  # key offset between strip columns (more than twice the largest |depression|)
-_ZETA_MAX = 100.0  # depressions (tan) are clipped to +-this
-_CHUNK = 6  # strip columns searched at a time
-
-
 @dataclass(frozen=True)
 class _Strip:
     """The level strip the ground is marched in, for one camera model (no roll): its columns'
     tan azimuths `tau` (relative to the heading, positive to the right); and every pixel,
     sorted by (its strip column, minus its ray's depression): its flat index `order`, its
-    `key` (column * _BIG - depression), its strip column, the tan of its ray's depression
-    `zeta`, the horizontal length `hxy` of its unit ray, and the ray's components."""
+    strip column, the tan of its ray's depression `zeta`, the horizontal length `hxy` of its
+    unit ray, and the ray's components."""
 
-    chunks: tuple[tuple[int, int, int, int], ...]  # (column from, to, pixel from, to)
     tau: np.ndarray  # (Wv,) float64
     order: np.ndarray  # (H * W,) int64 pixel ids
-    key: np.ndarray  # (H * W,) float64, ascending
     col: np.ndarray  # (H * W,) int64 strip column
     zeta: np.ndarray  # (H * W,) float32
     hxy: np.ndarray  # (H * W,) float32
@@ -640,19 +572,10 @@ def _strip(rays: _RayArrays, focal: float) -> _Strip:
     col = np.clip(np.rint((tau - lo) / step), 0, n - 1).astype(np.int64)
     hxy = np.sqrt(a * a + b * b)
     zeta = -dz / hxy
-    key = col * _BIG - zeta.astype(np.float64)
-    order = np.argsort(key, kind="stable")
-    bounds = np.arange(0, n + _CHUNK, _CHUNK).clip(max=n)
-    starts = np.searchsorted(col[order], bounds)
-    chunks = tuple(
-        (int(c0), int(c1), int(q0), int(q1))
-        for c0, c1, q0, q1 in zip(bounds[:-1], bounds[1:], starts[:-1], starts[1:], strict=True)
-    )
+    order = np.lexsort((-zeta, col))  # by column, then by descending depression
     out = _Strip(
-        chunks=chunks,
         tau=taus,
         order=order,
-        key=key[order],
         col=col[order],
         zeta=zeta[order].astype(np.float32),
         hxy=hxy[order].astype(np.float32),
@@ -660,7 +583,7 @@ def _strip(rays: _RayArrays, focal: float) -> _Strip:
         b=b[order],
         dz=dz[order],
     )
-    for arr in (out.tau, out.order, out.key, out.col, out.zeta, out.hxy, out.a, out.b, out.dz):
+    for arr in (out.tau, out.order, out.col, out.zeta, out.hxy, out.a, out.b, out.dz):
         arr.setflags(write=False)
     return out
 
@@ -678,146 +601,37 @@ class _GroundHits:
 
 
 def _ground(field: _Field, strip: _Strip, params: CameraParams, cam: CameraPose) -> _GroundHits:
-    """The ground every pixel sees first, if any within range (and a little beyond)."""
-    f32 = np.float32
+    """The ground every pixel sees first, if any within range (and a little beyond): steps 1
+    and 2 of the module's text, by the Rust core's `ground_march` (the rule is in
+    `planner_core::camera_ground`)."""
     o = cam.position
-    ch, sh = math.cos(cam.vehicle[2]), math.sin(cam.vehicle[2])
-    # strip columns' horizontal unit directions in the map frame: (F + tau R) / |.|
-    inv = 1.0 / np.sqrt(1.0 + strip.tau**2)
-    cx = ((ch + strip.tau * sh) * inv).astype(f32)
-    cy = ((sh - strip.tau * ch) * inv).astype(f32)
-    zeta_max = float(strip.zeta.max())
-    near = max(0.25, 0.6 * params.mount_height / zeta_max) if zeta_max > 0 else 0.25
-    rho = _march_distances(near, params.max_range * 1.02 + 0.5)
-    kn, wv = len(rho), len(strip.tau)
-    r = rho[:, None]
-    sz, _, _ = field.sample(r * cx + f32(o[0]), r * cy + f32(o[1]), grad=False)  # (K, Wv)
-    zeta = (f32(o[2]) - sz) * (f32(1.0) / r)
-    np.clip(zeta, -_ZETA_MAX, _ZETA_MAX, out=zeta)
-    m = np.minimum.accumulate(zeta, axis=0)
-    # per strip column, the running minimum's keys ascend: column * _BIG - m
-    keys = np.arange(wv, dtype=np.float64)[:, None] * _BIG - m.T
-    # column * K + k, searched a few columns at a time (small arrays search faster)
-    flat_keys = keys.reshape(-1)
-    pos = np.empty(len(strip.key), np.int64)
-    for c0, c1, q0, q1 in strip.chunks:
-        k0 = c0 * kn
-        pos[q0:q1] = np.searchsorted(flat_keys[k0 : c1 * kn], strip.key[q0:q1])
-        pos[q0:q1] += k0
-    k = pos - strip.col * kn
-    hit = np.flatnonzero(k < kn)
-    k = k[hit]
-    # The sample the ray first passes below (a) and the one before (b; before the first, the
-    # ground under the rear axle, below the camera): the ray crosses the segment between them
-    # where its height above the segment changes sign. Samples per column, transposed and
-    # padded with that one in front: (Wv, K + 1).
-    oz = f32(o[2])
-    zt = np.empty((wv, kn + 1), f32)
-    zt[:, 0] = oz - f32(params.mount_height)
-    zt[:, 1:] = sz.T
-    rho_p = np.concatenate([np.zeros(1, f32), rho])
-    ia = pos[hit] + strip.col[hit] + 1
-    zflat = zt.reshape(-1)
-    za, zb = zflat[ia], zflat[ia - 1]
-    rho_a, rho_b = rho_p[k + 1], rho_p[k]
-    zp = strip.zeta[hit]
-    fb = oz - zb - zp * rho_b
-    fa = oz - za - zp * rho_a
-    den = fb - fa
-    with np.errstate(divide="ignore", invalid="ignore"):
-        alpha = fb / den
-    alpha[~(den > 1e-9)] = 1.0
-    np.clip(alpha, 0, 1, out=alpha)
-    ih = f32(1.0) / strip.hxy[hit]
-    t = (rho_b + alpha * (rho_a - rho_b)) * ih
-    t_lo = np.maximum(rho_b * ih - f32(BRACKET), f32(0.0))
-    t_hi = rho_a * ih + f32(BRACKET)
-
-    ga, gb = strip.a[hit], strip.b[hit]
-    gdx, gdy = f32(sh) * ga + f32(ch) * gb, f32(sh) * gb - f32(ch) * ga
-    gdz = strip.dz[hit]
-    ox, oy = f32(o[0]), f32(o[1])
-
-    def residual(t: np.ndarray, i: slice | np.ndarray) -> np.ndarray:
-        zh, _, _ = field.sample(ox + t * gdx[i], oy + t * gdy[i], grad=False)
-        return oz + t * gdz[i] - zh
-
-    def newton(t: np.ndarray, i: np.ndarray) -> np.ndarray:
-        """One step from t, kept within the bracket."""
-        dx, dy, dz = gdx[i], gdy[i], gdz[i]
-        zh, hx, hy = field.sample(ox + t * dx, oy + t * dy)
-        assert hx is not None and hy is not None
-        fp = dz - (hx * dx + hy * dy)
-        np.minimum(fp, f32(-1e-3), out=fp)  # the ray enters the ground from above
-        t_new = t - (oz + t * dz - zh) / fp
-        np.clip(t_new, t_lo[i], t_hi[i], out=t_new)
-        return t_new
-
-    # Newton steps where the height residual is over NEWTON_TOL (a few % of the pixels: the
-    # segment's crossing is already that close elsewhere)
-    act = np.flatnonzero(np.abs(residual(t, slice(None))) > NEWTON_TOL)
-    for _ in range(NEWTON_STEPS):
-        if not len(act):
-            break
-        ta = newton(t[act], act)
-        t[act] = ta
-        act = act[np.abs(residual(ta, act)) > NEWTON_TOL]
-    if len(act):  # still off the ground: search a wider window along the ray
-        origin = (ox, oy, oz)
-        slack = f32(0.1) + f32(FALLBACK_SLACK) * t_hi[act]
-        lo = np.maximum(t_lo[act] - slack, f32(0.05))
-        hi = t_hi[act] + slack
-        ta = _first_crossing(field, origin, gdx[act], gdy[act], gdz[act], lo, hi)
-        # none there (a ray that grazed a crest in its strip column but passes it): beyond
-        miss = np.flatnonzero(~np.isfinite(ta))
-        if len(miss):
-            far = np.full(len(miss), f32(params.max_range * 1.02 + 0.5))
-            am = act[miss]
-            ta[miss] = _first_crossing(field, origin, gdx[am], gdy[am], gdz[am], hi[miss], far)
-        t[act] = ta  # inf where the ray meets no ground within the range
-        keep = np.flatnonzero(np.isfinite(t))
-        if len(keep) < len(t):
-            hit, t, gdx, gdy, gdz = hit[keep], t[keep], gdx[keep], gdy[keep], gdz[keep]
-    return _GroundHits(strip.order[hit], t, gdx, gdy, gdz)
-
-
-def _first_crossing(
-    field: _Field,
-    o: tuple[np.float32, np.float32, np.float32],
-    dx: np.ndarray,
-    dy: np.ndarray,
-    dz: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-) -> np.ndarray:
-    """For the few rays Newton did not settle (where the bracket missed the crossing, e.g.
-    grazing a trail's 5 cm edge): the first range in [lo, hi] where the ray passes below the
-    ground, by `FALLBACK_STEPS` steps and bisection; inf where there is none, or where the ray
-    is below the ground already at `lo`."""
-    f32 = np.float32
-    frac = np.linspace(0.0, 1.0, FALLBACK_STEPS, dtype=f32)
-    ts = lo[:, None] + (hi - lo)[:, None] * frac[None, :]  # (n, S)
-
-    def above(t: np.ndarray, i: np.ndarray | tuple[slice, None]) -> np.ndarray:
-        zh, _, _ = field.sample(o[0] + t * dx[i], o[1] + t * dy[i], grad=False)
-        return o[2] + t * dz[i] - zh > 0
-
-    up = above(ts, (slice(None), None))
-    below = ~up
-    below[:, 0] = False  # the window starts above the ground, or it has no crossing for us
-    first = np.argmax(below, axis=1)
-    ok = below[np.arange(len(ts)), first] & up[:, 0]
-    rows = np.flatnonzero(ok)
-    a = ts[rows, first[rows] - 1]
-    b = ts[rows, first[rows]]
-    for _ in range(16):
-        mid = f32(0.5) * (a + b)
-        up_mid = above(mid, rows)
-        a = np.where(up_mid, mid, a)
-        b = np.where(up_mid, b, mid)
-    out = np.full(len(ts), np.inf, f32)
-    out[rows] = f32(0.5) * (a + b)
-    return out
+    pos, t, dx, dy = ground_march(
+        field.z,
+        strip.tau,
+        strip.col,
+        strip.zeta,
+        strip.hxy,
+        strip.a,
+        strip.b,
+        strip.dz,
+        inv=float(field.inv),
+        off=(float(field.off[0]), float(field.off[1])),
+        origin=(float(o[0]), float(o[1]), float(o[2])),
+        heading=float(cam.vehicle[2]),
+        mount_height=float(params.mount_height),
+        max_range=float(params.max_range),
+        step_rel=STEP_REL,
+        step_min=STEP_MIN,
+        step_max=STEP_MAX,
+        step_far=STEP_FAR,
+        step_rel_far=STEP_REL_FAR,
+        newton_steps=NEWTON_STEPS,
+        newton_tol=NEWTON_TOL,
+        bracket=BRACKET,
+        fallback_slack=FALLBACK_SLACK,
+        fallback_steps=FALLBACK_STEPS,
+    )
+    return _GroundHits(strip.order[pos], t, dx, dy, strip.dz[pos])
 
 
 class _Objects:
