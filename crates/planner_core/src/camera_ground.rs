@@ -2,9 +2,9 @@
 //! first ground every pixel's ray meets, marched in the level strip's columns (a running
 //! minimum "y-buffer" of the samples' depressions) and solved on each pixel's own ray (the
 //! crossing on the segment between two samples, Newton steps within their bracket, and a search
-//! along the ray for the few rays still off the ground). In numpy it was about 18 ms a
-//! 640 x 360 frame (a (K, Wv) sample array, a searchsorted of every pixel, masked passes for
-//! the Newton steps); here it is one loop over the strip's columns and their pixels. The
+//! along the ray for the few rays still off the ground). In numpy it was a (K, Wv) array of
+//! samples, a searchsorted of every pixel and masked passes for the Newton steps; here it is
+//! one loop over the strip's columns and their pixels (`offroad bench camera` times it). The
 //! arithmetic is the numpy code's, in f32 and in its order, so that both give the same ranges.
 //!
 //! Per strip column (a level azimuth `tau`, relative to the heading, positive to the right):
@@ -20,11 +20,12 @@
 //!   `f(t) = o_z + t d_z - h(o_xy + t d_xy)` (slope at most -1e-3), each clipped to the
 //!   samples' bracket widened by `bracket`; a ray still off the ground after `newton_steps` is
 //!   searched in a window `0.1 + fallback_slack t_hi` wider on both sides (from at least 5 cm),
-//!   then from there on to the range, by `first_crossing`. A ray that meets no ground has no
-//!   return.
+//!   then from the window's end on to the march's end (`1.02 max_range + 0.5`), by
+//!   `first_crossing`. A ray that meets no ground has no return.
 //!
 //! Heights are [`HeightField::height`]'s: bilinear between sample centres, clamped at the
-//! border (the numpy definition in `_Field`).
+//! border, as `World.height_at` gives them (`tests/test_camera_ground.py` holds the numpy code
+//! this replaced, as the reference it is checked against).
 
 use crate::error::{Error, Result};
 
