@@ -47,6 +47,9 @@ pub struct HeightField<'a> {
     pub cols: usize,
     pub inv: f32,
     pub off: [f32; 2],
+    /// The largest sample coordinates a lookup is clamped to: `cols - 1.001`, `rows - 1.001`.
+    umax: f32,
+    vmax: f32,
 }
 
 impl<'a> HeightField<'a> {
@@ -71,6 +74,8 @@ impl<'a> HeightField<'a> {
             cols,
             inv,
             off,
+            umax: (cols as f64 - 1.001) as f32,
+            vmax: (rows as f64 - 1.001) as f32,
         })
     }
 
@@ -78,10 +83,8 @@ impl<'a> HeightField<'a> {
     /// to the border as numpy's `np.clip(u, 0, cols - 1.001)` does.
     #[inline(always)]
     fn patch(&self, x: f32, y: f32) -> ([f32; 4], f32, f32) {
-        let umax = (self.cols as f64 - 1.001) as f32;
-        let vmax = (self.rows as f64 - 1.001) as f32;
-        let u = (x * self.inv + self.off[0]).max(0.0).min(umax);
-        let v = (y * self.inv + self.off[1]).max(0.0).min(vmax);
+        let u = (x * self.inv + self.off[0]).max(0.0).min(self.umax);
+        let v = (y * self.inv + self.off[1]).max(0.0).min(self.vmax);
         // u, v >= 0: truncation is the floor (and cheaper than floorf where the target has no
         // SSE4.1 rounding); `as` saturates (NaN to 0)
         let (ju, iv) = (u as usize, v as usize);
