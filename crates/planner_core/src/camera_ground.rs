@@ -40,13 +40,14 @@ pub const MAX_SAMPLES: usize = 1 << 20;
 /// A world's height field: `z` row-major (`rows x cols`, row = y), sample `(i, j)`'s centre at
 /// map `((j + 0.5) res + x0, (i + 0.5) res + y0)`; `inv` is `1 / res` and `off` is
 /// `(-x0 / res - 0.5, -y0 / res - 0.5)`, so a point's sample coordinates are `x inv + off`.
+/// Made by [`HeightField::new`], which checks that every lookup stays inside `z`.
 #[derive(Debug)]
 pub struct HeightField<'a> {
-    pub z: &'a [f32],
-    pub rows: usize,
-    pub cols: usize,
-    pub inv: f32,
-    pub off: [f32; 2],
+    z: &'a [f32],
+    rows: usize,
+    cols: usize,
+    inv: f32,
+    off: [f32; 2],
     /// The largest sample coordinates a lookup is clamped to: `cols - 1.001`, `rows - 1.001`.
     umax: f32,
     vmax: f32,
@@ -585,6 +586,27 @@ mod tests {
         }
         let beyond = hits.t[1] * hits.dx[1];
         assert!(beyond > 10.2, "{beyond}");
+    }
+
+    #[test]
+    fn a_column_in_any_order_gives_the_same_hits() {
+        // the pointer walks back as well as forward: the strip's order is only the fast one
+        let n = 400;
+        let z = field_of(n, |x, y| 0.1 * x + 0.2 * (y * 0.9).sin());
+        let f = field(&z, n);
+        let zetas: Vec<f32> = (0..120).map(|i| 0.9 - i as f32 * 0.008).collect();
+        let sorted = run(&f, &column(&zetas), 1.1);
+        let shuffled: Vec<f32> = (0..120).map(|i| zetas[(i * 7) % 120]).collect();
+        let mixed = run(&f, &column(&shuffled), 1.1);
+        assert_eq!(sorted.pos.len(), mixed.pos.len());
+        for (i, &q) in mixed.pos.iter().enumerate() {
+            let k = sorted
+                .pos
+                .iter()
+                .position(|&p| p as usize == (q as usize * 7) % 120)
+                .unwrap();
+            assert_eq!(mixed.t[i], sorted.t[k]);
+        }
     }
 
     #[test]
