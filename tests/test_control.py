@@ -20,6 +20,7 @@ from offroad.control import (
     FollowInfo,
     PathFollower,
     Stanley,
+    smooth_trajectory,
     speed_profile,
     split_at_cusps,
 )
@@ -330,6 +331,47 @@ def test_follower_drives_hybrid_astar_plans(seed: int) -> None:
     assert speeds_change_sign_only_at_rest(states)
     assert rear < 0.1  # measured 0.027 to 0.056 (seeds 0-19: up to 0.15, median 0.04)
     assert infos[-1].distance_to_end < 0.12  # measured 0.066 to 0.084
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 5])
+def test_smoothed_hybrid_astar_plans_are_driven_faster_as_closely(seed: int) -> None:
+    """Smoothed, a Hybrid A* plan's steering changes gradually instead of in steps, so the
+    profile need not crawl through each step: the same plan is driven in much less time,
+    tracked as closely, and its poses stay near the planned ones (seed 5 backs up: its
+    cusps and directions stay where they were)."""
+    grid, start, goal = cluttered_window(seed)
+    raw = HybridAStar(VehicleParams(max_steer=0.45)).plan(grid, start, goal).trajectory
+    smooth = smooth_trajectory(raw, 0.5)
+    assert smooth.shape == raw.shape and (smooth[:, 3] == raw[:, 3]).all()
+    cusps = np.flatnonzero(raw[1:-1, 3] != raw[:-2, 3]) + 1
+    for i in [0, len(raw) - 1, *cusps]:
+        assert np.allclose(smooth[i, :3], raw[i, :3])  # ends and cusps kept
+    shift = max(distance_to(raw, x, y) for x, y in smooth[:, :2])
+    assert shift < 0.06  # measured 0.033 to 0.034
+    assert not any(HybridAStar(VehicleParams()).collides(grid, p[:3]) for p in smooth)
+    times, rears = [], []
+    for traj in (raw, smooth):
+        _, states, infos = follow(traj, max_steps=3000)
+        assert infos[-1].done
+        times.append(len(infos) * P.dt)
+        rears.append(max(distance_to(traj, s.x, s.y) for s in states))
+    print(
+        f"seed {seed}: raw {times[0]:.1f} s, rear {rears[0]:.3f} m; smoothed {times[1]:.1f} s, "
+        f"rear {rears[1]:.3f} m"
+    )
+    assert times[1] < 0.8 * times[0]  # measured 0.63 to 0.65 of it
+    assert rears[1] < 0.12  # measured 0.018 to 0.098 (raw plans: up to 0.15 on seeds 0-19)
+
+
+def test_smoothing_keeps_a_straight_line_and_refuses_bad_input() -> None:
+    line = arcs((0.0, 0.0, 0.3), [(0.0, 5.0)])
+    assert np.allclose(smooth_trajectory(line, 0.5), line, atol=1e-9)
+    short = line[:3]
+    assert np.array_equal(smooth_trajectory(short, 0.5), short)  # too short to smooth
+    with pytest.raises(ValueError, match="sigma"):
+        smooth_trajectory(line, 0.0)
+    with pytest.raises(ValueError, match="trajectory"):
+        smooth_trajectory(line[:, :3], 0.5)
 
 
 def test_follower_info_and_done_latches() -> None:

@@ -110,6 +110,7 @@ class NavConfig:
     footprint_spacing: float = 0.1  # metres between footprint points: the cells under it are free
     plan_steer: float = 0.45  # rad: Hybrid A*'s steering limit, under the vehicle's 0.5
     plan_margin: float = 0.25  # metres added around the footprint Hybrid A* plans with
+    smooth_sigma: float = 0.5  # metres: local trajectories are smoothed this much (0: not)
     obstacle_weight: float = 1.0  # Hybrid A*'s cost per metre driven near obstacles
     obstacle_distance: float = 1.0  # metres from the footprint at which that cost falls to 0
     recovery_after: float = 3.0  # seconds without a plan before label obstacles nearby go
@@ -173,7 +174,7 @@ class NavConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 0 and v < float("inf")):
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
-        for name in ("blind_backup",):
+        for name in ("blind_backup", "smooth_sigma"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0 <= v < float("inf")):
                 raise ValueError(f"{name}: expected a number >= 0, got {v!r}")

@@ -81,6 +81,48 @@ def split_at_cusps(trajectory: npt.ArrayLike) -> list[FloatArray]:
     return runs
 
 
+def smooth_trajectory(trajectory: npt.ArrayLike, sigma: float) -> FloatArray:
+    """`trajectory` (K, 4) with each same-direction run's positions smoothed by a Gaussian of
+    `sigma` metres along it and the headings taken anew from the smoothed positions (as Nav2's
+    smoother server smooths a planner's path before it is followed). Each run keeps its first
+    and last pose: the smoothing fades in and out over 3 sigma from either end. Hybrid A*'s
+    primitives change steering in steps (lock to lock within a metre), which a steering of
+    finite rate follows only slowly; smoothed, the curvature changes gradually. The caller
+    checks the result for collisions (the positions move by up to about kappa * sigma^2 / 2
+    on a curve of curvature kappa)."""
+    t = _path(trajectory, "trajectory", (4,))
+    sigma = _number("sigma", sigma, low=0.0, strict=True)
+    out = []
+    for r, run in enumerate(split_at_cusps(t)):
+        run = run.copy()
+        s = _arc_length(run[:, :2])
+        n = len(run)
+        if n >= 5 and s[-1] > 2.0 * sigma:
+            # Gaussian weights by arc length over the run extended by its point reflections
+            # through either end (which keep a straight stretch straight and evenly spaced).
+            xy0 = run[:, :2]
+            pts = np.vstack([2.0 * xy0[0] - xy0[:0:-1], xy0, 2.0 * xy0[-1] - xy0[-2::-1]])
+            at = np.concatenate([-s[:0:-1], s, 2.0 * s[-1] - s[-2::-1]])
+            w = np.exp(-0.5 * ((s[:, None] - at[None, :]) / sigma) ** 2)
+            w /= w.sum(axis=1, keepdims=True)
+            smooth = w @ pts
+            fade = np.clip(np.minimum(s, s[-1] - s) / (3.0 * sigma), 0.0, 1.0)[:, None]
+            fade = fade * fade * (3.0 - 2.0 * fade)  # smoothstep: no kink where it starts
+            xy = run[:, :2] + fade * (smooth - run[:, :2])
+            step = np.gradient(xy, axis=0)
+            heading = np.arctan2(step[:, 1], step[:, 0])
+            if run[0, 3] < 0:
+                heading = heading + math.pi  # reversing: the vehicle faces against its motion
+            dh = (heading - run[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+            f = fade[:, 0]
+            run[:, :2] = xy
+            run[:, 2] = run[:, 2] + f * dh
+        out.append(run if r == 0 else run[1:])
+    smoothed = np.vstack(out)
+    smoothed[:, 3] = t[:, 3]  # a cusp row carries the next run's direction, as it came
+    return smoothed
+
+
 def _arc_length(xy: FloatArray) -> FloatArray:
     """Cumulative distance along the polyline `xy`, from 0 at its first point."""
     return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])

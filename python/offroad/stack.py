@@ -30,7 +30,7 @@ from typing import Protocol
 import numpy as np
 
 from offroad.config import ControlConfig, GridConfig, NavConfig, PerceptionConfig
-from offroad.control import PathFollower
+from offroad.control import PathFollower, smooth_trajectory
 from offroad.mapping import GeometryCheck, Inflation, Mapper
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter
@@ -790,7 +790,21 @@ class NavStack:
             self._record_search(name, e.reason, planner.last_stats)
             raise
         self._record_search(name, "found", plan.stats)
-        return plan.trajectory
+        return self._smoothed(plan.trajectory, planner, self.grid if grid is None else grid)
+
+    def _smoothed(
+        self, trajectory: np.ndarray, planner: HybridAStar, grid: OccupancyGrid
+    ) -> np.ndarray:
+        """`trajectory` smoothed (`smooth_trajectory`, `smooth_sigma`) where the smoothed one
+        is as clear as the planned one was (`planner`'s footprint on `grid`, every pose), so
+        that the vehicle may drive it faster; else as planned."""
+        sigma = self.config.smooth_sigma
+        if sigma <= 0.0 or len(trajectory) < 5:
+            return trajectory
+        smooth = smooth_trajectory(trajectory, sigma)
+        if any(planner.collides(grid, p[:3]) for p in smooth):
+            return trajectory
+        return smooth
 
     def _record_search(self, name: str, outcome: str, stats: LocalStats) -> None:
         search = Search(round(self.t, 3), name, outcome, stats.expansions, stats.seconds)
@@ -801,12 +815,17 @@ class NavStack:
         """The global path to follow: the previous one from the point nearest the vehicle on,
         while it passes within `replan_reach` cells of the vehicle, none of its cells is
         occupied and it costs (on the cost map, as D* Lite counts) at most `replan_margin` (a
-        fraction) plus `replan_slack` metres more than the new plan's `cost`; else the new plan
-        `cells`. Noisy frames keep changing
-        the map, and a path that flips between two ways round costs more than either."""
+        fraction) plus `replan_slack` metres more than the new plan's `cost`, and the vehicle
+        found a way along it; else the new plan `cells`. Noisy frames keep changing the map,
+        and a path that flips between two ways round costs more than either."""
         cfg = self.config
         old = self.global_path
         if old is None or len(old) < 2:
+            return cells
+        if self.trajectory is None and self._local_failed_at > self._trajectory_t:
+            # No way along the old path was found since the last trajectory: it may be one the
+            # vehicle cannot take (a turn it has no room for, after a wrong answer that has
+            # gone since), so the new plan takes over.
             return cells
         d = np.abs(old - np.array(start)).max(axis=1)
         k = int(np.argmin(d))
