@@ -288,3 +288,22 @@ def test_recoveries_escalate_where_the_vehicle_stays() -> None:
     nav.recover()
     assert nav.recoveries == {"forget labels": 1, "back up": 1}
     assert nav.trajectory is not None and (nav.trajectory[:-1, 3] == -1.0).all()
+
+
+def test_the_committed_path_gives_way_when_no_way_along_it_is_found() -> None:
+    # The replanning hysteresis keeps the global path the vehicle follows while a new plan is
+    # not much cheaper; once no local search finds a way along it (a turn the vehicle has no
+    # room for), the new plan takes over, however it compares.
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav.perceive()
+    assert nav.global_path is not None and nav.trajectory is not None
+    old = nav.global_path.copy()
+    start = nav.centre_cell()
+    new = np.array([(start[0], start[1] + k) for k in range(3)])
+    assert np.array_equal(nav._committed(new, 1e9, start), old)  # kept: it is being driven
+    nav.trajectory = None
+    nav._local_failed_at = nav.t + 0.5  # a search along it failed after the last trajectory
+    assert np.array_equal(nav._committed(new, 1e9, start), new)
