@@ -307,3 +307,57 @@ def test_the_committed_path_gives_way_when_no_way_along_it_is_found() -> None:
     nav.trajectory = None
     nav._local_failed_at = nav.t + 0.5  # a search along it failed after the last trajectory
     assert np.array_equal(nav._committed(new, 1e9, start), new)
+
+
+def test_creeping_forward_for_another_view_at_the_start() -> None:
+    # At the start there is no trail to back along: where the labels were forgotten already
+    # and the vehicle has not moved, the next recovery creeps straight ahead, and stops short
+    # of an obstacle on the map.
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav.perceive()
+    nose = nav.vehicle.length - nav.vehicle.rear_overhang
+    wall = nav.grid.world_to_cells(np.array([(60.0 + nose + 1.5, y) for y in (59.6, 60.0, 60.4)]))
+    nav.grid.set_cells(wall, OCCUPIED)
+    nav._forgot_at = (60.0, 60.0)
+    nav.trajectory = None
+    nav.blocked_since = nav.t - nav.config.recovery_after - 0.1
+    nav.recover()
+    assert nav.recoveries == {"creep forward": 1}
+    tr = nav.trajectory
+    assert tr is not None and (tr[:, 3] == 1.0).all() and np.allclose(tr[:, 1], 60.0)
+    length = tr[-1, 0] - 60.0
+    assert nav.config.backup_min <= length <= 1.5  # short of the wall by the planning margin
+    assert not any(nav.local_planner.collides(nav.grid, p[:3]) for p in tr)
+    assert nav._keep_trajectory()  # driven to its end, as a manoeuvre is
+
+
+def test_the_collision_monitor_trusts_a_plan_tracked_within_its_margin() -> None:
+    # A rock straight ahead; the plan curves left round it. A vehicle on the plan whose wheels
+    # have not yet turned is not stopped for where straight wheels would take it; one off the
+    # plan by more than the margin is.
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav.perceive()
+    nose = nav.vehicle.length - nav.vehicle.rear_overhang
+    rock = nav.grid.world_to_cells(np.array([(60.0 + nose + 0.85, 59.3)]))
+    nav.grid.set_cells(rock, OCCUPIED)
+    radius = 4.0
+    arc = np.array(
+        [
+            (60.0 + radius * math.sin(a), 60.0 + radius * (1 - math.cos(a)), a, 1.0)
+            for a in np.arange(0.0, 1.2, 0.02)
+        ]
+    )
+    assert not any(nav.tight_planner.collides(nav.grid, p[:3]) for p in arc)
+    state = nav.state.__class__(60.0, 60.0, 0.0, speed=2.0, steer=0.0)
+    nav.state, nav.trajectory = state, arc
+    nav._guard()
+    assert nav.trajectory is arc  # on the plan: its own poses are clear
+    nav.state = state.__class__(60.0, 59.7, 0.0, speed=2.0, steer=0.0)  # 0.3 m off it
+    nav._guard()
+    assert nav.trajectory is None and nav.faults[-1].kind == "collision ahead"

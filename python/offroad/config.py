@@ -117,7 +117,8 @@ class NavConfig:
     recovery_radius: float = 12.0  # metres around the vehicle whose label obstacles go
     recovery_moved: float = 2.0  # metres: nearer where they last went, back up instead
     backup_distance: float = 4.0  # metres a recovery backs up along the driven trail, at most
-    backup_min: float = 0.8  # metres: a shorter clear way back is not taken
+    backup_min: float = 0.8  # metres: a shorter clear way back (or on) is not taken
+    creep_distance: float = 2.0  # metres a recovery creeps forward for another view, at most
     backup_speed: float = 1.0  # m/s while backing up
     backup_follow: float = 1.5  # metres: a global path this near the trail leads back along it
     trail_length: float = 30.0  # metres of driven trail kept for backing up
@@ -164,6 +165,7 @@ class NavConfig:
             "trail_length",
             "guard_margin",
             "recovery_moved",
+            "creep_distance",
             "obstacle_distance",
             "stopped_speed",
             "tight_retry",

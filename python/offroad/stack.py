@@ -256,6 +256,8 @@ class NavStack:
         self._trail_length = 0.0
         self._backup: np.ndarray | None = None  # the trajectory `back_up` set
         self._forgot_at: tuple[float, float] | None = None  # where labels were last forgotten
+        self._creep: np.ndarray | None = None  # the trajectory `creep_forward` set
+        self._last_recovery = ""  # the recovery behaviour that ran last
         self._footprint = footprint_points(self.vehicle)
         self._fine_footprint = footprint_points(self.vehicle, spacing=cfg.footprint_spacing)
 
@@ -454,24 +456,62 @@ class NavStack:
         along its present motion (speed and steering) for its braking distance plus
         `guard_margin`, meets an obstacle on the map, the trajectory goes and the vehicle
         brakes; the next tick plans from where it stands. A plan is collision-free as planned,
-        but the vehicle drives it only as closely as the controller tracks it."""
+        but the vehicle drives it only as closely as the controller tracks it. While it tracks
+        a searched plan within the margin that plan was made with (`plan_margin`, counting the
+        footprint's swing with the heading error), the plan's own poses over that distance are
+        checked instead: a vehicle whose wheels have not yet turned into a plan's curve is not
+        stopped for where its present steering would take it."""
         s, b = self.state, self.bicycle
         if self.trajectory is None or abs(s.speed) < 0.05:
             return
         reach = s.speed * s.speed / (2.0 * b.max_decel) + self.config.guard_margin
+        if self._on_plan():
+            tr = self.trajectory
+            k = int(np.argmin(np.hypot(tr[:, 0] - s.x, tr[:, 1] - s.y)))
+            ahead = tr[k:][np.hypot(*(tr[k:, :2] - tr[k, :2]).T) <= reach]
+            if self._hits([tuple(p[:3]) for p in ahead], self.grid):
+                self.trajectory = None
+                self._fault(
+                    "collision ahead", f"braking: the plan meets an obstacle within {reach:.1f} m"
+                )
+            return
         n = max(1, math.ceil(reach / 0.1))
         ds = math.copysign(reach / n, s.speed)
         x, y, h = s.pose
         turn = math.tan(s.steer) / b.wheelbase
         # Backing up along the driven trail, only hazards count (see `_hazard_grid`).
         grid = self._hazard_grid() if self._backing_up else self.grid
+        poses = []
         for _ in range(n):
             h += ds * turn
             x, y = x + ds * math.cos(h), y + ds * math.sin(h)
-            if self.tight_planner.collides(grid, (x, y, h)):
-                self.trajectory = None
-                self._fault("collision ahead", f"braking: an obstacle within {reach:.1f} m")
-                return
+            poses.append((x, y, h))
+        if self._hits(poses, grid):
+            self.trajectory = None
+            self._fault("collision ahead", f"braking: an obstacle within {reach:.1f} m")
+
+    def _hits(self, poses: list[tuple[float, float, float]], grid: OccupancyGrid) -> bool:
+        """Whether the exact footprint at any of `poses` meets an obstacle of `grid` but for
+        the labels' obstacles the vehicle touches where it stands (`_unstuck_grid`: a way out
+        planned on that map is not stopped for them)."""
+        if not any(self.tight_planner.collides(grid, p) for p in poses):
+            return False
+        freed = self._unstuck_grid(grid)
+        return any(self.tight_planner.collides(freed, p) for p in poses)
+
+    def _on_plan(self) -> bool:
+        """Whether the vehicle follows a searched plan (not a recovery's) within the margin it
+        was planned with: its rear axle's distance from the plan's nearest pose plus the swing
+        of its farthest corner with the heading error there."""
+        tr = self.trajectory
+        if tr is None or tr is self._backup or tr is self._creep:
+            return False
+        s, v = self.state, self.vehicle
+        d = np.hypot(tr[:, 0] - s.x, tr[:, 1] - s.y)
+        k = int(np.argmin(d))
+        dh = abs((s.heading - tr[k, 2] + math.pi) % (2 * math.pi) - math.pi)
+        corner = math.hypot(max(v.length - v.rear_overhang, v.rear_overhang), v.width / 2)
+        return float(d[k]) + corner * dh <= self.config.plan_margin
 
     def idle_until(self, t: float) -> None:
         """The control steps of `dt` from the current `t` to the one nearest `t` (where the
@@ -496,7 +536,10 @@ class NavStack:
           carried from frame to frame by the tracker, can otherwise hold the vehicle for good);
         - with none to forget, or where labels were forgotten already (within
           `recovery_moved` of here: the reasoner gave the same answer again), back up
-          `backup_distance` along the trail, for room to turn. Recoveries escalate as ROS
+          `backup_distance` along the trail, for room to turn; or, where the last recovery
+          backed up or there is no trail to back along (at the start), creep forward
+          (`creep_forward`): a view from nearer gives other masks, and with them other
+          answers, where the same view would give the same. Recoveries escalate as ROS
           navigation's do: a vehicle that stays put gets the next behaviour, not the same one."""
         cfg = self.config
         if self.trajectory is not None:
@@ -517,9 +560,16 @@ class NavStack:
         )
         if not again and self.forget_labels():
             self._forgot_at = here
+            self._last_recovery = "forget labels"
             return
-        if not self.back_up(cfg.backup_distance) and again:
-            self.forget_labels()  # no way back: asking again is all that is left
+        order = [self.back_up, self.creep_forward]
+        if self._last_recovery == "back up":
+            order.reverse()
+        for behaviour in order:
+            if behaviour():
+                return
+        if again:
+            self.forget_labels()  # no way back nor on: asking again is all that is left
 
     def _path_back_along_trail(self) -> float:
         """How many metres of the driven trail, from the vehicle back, the global path runs
@@ -611,7 +661,37 @@ class NavStack:
         self.trajectory = self._backup = traj
         self._trajectory_t = self.t
         self.recoveries["back up"] += 1
+        self._last_recovery = "back up"
         self._fault("recovery", f"backing up {length:.1f} m along the driven trail")
+        self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)
+        self.follower.set_path(traj)
+        return True
+
+    def creep_forward(self, distance: float | None = None) -> bool:
+        """Recovery: a trajectory straight ahead, up to `distance` metres (default
+        `creep_distance`) and as far as the footprint with the planning margin stays clear of
+        the map's obstacles, at `backup_speed`. False (nothing set) when less than
+        `backup_min` of it is clear."""
+        cfg = self.config
+        limit = cfg.creep_distance if distance is None else distance
+        x, y, h = self.state.pose
+        c, sn = math.cos(h), math.sin(h)
+        rows = [(x, y, h, 1.0)]
+        for k in range(1, int(limit / 0.1) + 1):
+            pose = (x + 0.1 * k * c, y + 0.1 * k * sn, h)
+            if self.local_planner.collides(self.grid, pose):
+                break
+            rows.append((*pose, 1.0))
+        length = 0.1 * (len(rows) - 1)
+        if length < cfg.backup_min:
+            self._fault("recovery", f"no clear way ahead ({length:.1f} m)")
+            return False
+        traj = np.array(rows)
+        self.trajectory = self._creep = traj
+        self._trajectory_t = self.t
+        self.recoveries["creep forward"] += 1
+        self._last_recovery = "creep forward"
+        self._fault("recovery", f"creeping {length:.1f} m forward for another view")
         self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)
         self.follower.set_path(traj)
         return True
@@ -858,12 +938,12 @@ class NavStack:
         if len(cells):
             self.grid.set_cells(cells, FREE)
 
-    def _unstuck_grid(self) -> OccupancyGrid:
-        """A copy of the map with the cells within `unstuck_clearance` of the vehicle's
-        footprint free, but for the geometric check's hazards, for the tight planner to find a
-        way out from where the vehicle stands (labels, and the margin hazards are grown by, can
-        overlap a vehicle that stands clear of everything)."""
-        cells = self.grid.to_array()
+    def _unstuck_grid(self, grid: OccupancyGrid | None = None) -> OccupancyGrid:
+        """A copy of `grid` (default: the map) with the cells within `unstuck_clearance` of the
+        vehicle's footprint free, but for the geometric check's hazards, for the tight planner
+        to find a way out from where the vehicle stands (labels, and the margin hazards are
+        grown by, can overlap a vehicle that stands clear of everything)."""
+        cells = (self.grid if grid is None else grid).to_array()
         v, c = self.vehicle, self.config.unstuck_clearance
         grown = VehicleParams(
             v.wheelbase, v.max_steer, v.length + 2 * c, v.width + 2 * c, v.rear_overhang + c
@@ -924,7 +1004,7 @@ class NavStack:
         remaining = (
             float(np.hypot(*np.diff(tr[k:, :2], axis=0).T).sum()) if k < len(tr) - 1 else 0.0
         )
-        manoeuvre = len(np.unique(tr[:, 3])) > 1 or self._backing_up
+        manoeuvre = len(np.unique(tr[:, 3])) > 1 or self._backing_up or tr is self._creep
         if manoeuvre and remaining > cfg.manoeuvre_keep_remaining:
             return True
         # A plan to the goal itself is kept to the end, and a plan made at a standstill for
