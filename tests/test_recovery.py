@@ -264,7 +264,8 @@ def test_backing_up_passes_labels_mapped_on_the_driven_trail() -> None:
 
 def test_recoveries_escalate_where_the_vehicle_stays() -> None:
     # Stopped with label obstacles around: the first recovery forgets them; where the
-    # reasoner's answer maps them again and the vehicle has not moved, the next backs up.
+    # reasoner's answer maps them again and the vehicle has not moved, the next backs up, the
+    # one after creeps forward, and then the labels go again.
     free = np.ones((N, N), bool)
     world = world_of(free)
     scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
@@ -273,7 +274,7 @@ def test_recoveries_escalate_where_the_vehicle_stays() -> None:
     for x in np.arange(52.0, 60.0, 0.5):
         nav.trail.append((float(x), 60.0, 0.0))
     nav.trail.append(nav.state.pose)
-    labels = np.array([(310, 300), (311, 300)])
+    labels = np.array([(325, 300), (326, 300)])  # 2.5 m ahead of the nose
     after = nav.config.recovery_after
 
     def blocked() -> None:
@@ -288,6 +289,18 @@ def test_recoveries_escalate_where_the_vehicle_stays() -> None:
     nav.recover()
     assert nav.recoveries == {"forget labels": 1, "back up": 1}
     assert nav.trajectory is not None and (nav.trajectory[:-1, 3] == -1.0).all()
+    # Still there (the backing up was not driven): next it creeps forward, then asks again.
+    blocked()
+    nav.recover()
+    assert nav.recoveries == {"forget labels": 1, "back up": 1, "creep forward": 1}
+    blocked()
+    nav.recover()
+    assert nav.recoveries == {"forget labels": 2, "back up": 1, "creep forward": 1}
+    # Elsewhere, the cycle starts again with the labels.
+    nav.state = nav.state.__class__(64.0, 60.0, 0.0)
+    blocked()
+    nav.recover()
+    assert nav.recoveries["forget labels"] == 3
 
 
 def test_the_committed_path_gives_way_when_no_way_along_it_is_found() -> None:
@@ -321,7 +334,7 @@ def test_creeping_forward_for_another_view_at_the_start() -> None:
     nose = nav.vehicle.length - nav.vehicle.rear_overhang
     wall = nav.grid.world_to_cells(np.array([(60.0 + nose + 1.5, y) for y in (59.6, 60.0, 60.4)]))
     nav.grid.set_cells(wall, OCCUPIED)
-    nav._forgot_at = (60.0, 60.0)
+    nav._recovery_at, nav._recovery_next = (60.0, 60.0), 1  # labels were forgotten here
     nav.trajectory = None
     nav.blocked_since = nav.t - nav.config.recovery_after - 0.1
     nav.recover()
@@ -361,3 +374,21 @@ def test_the_collision_monitor_trusts_a_plan_tracked_within_its_margin() -> None
     nav.state = state.__class__(60.0, 59.7, 0.0, speed=2.0, steer=0.0)  # 0.3 m off it
     nav._guard()
     assert nav.trajectory is None and nav.faults[-1].kind == "collision ahead"
+
+
+def test_a_way_out_past_the_labels_the_vehicle_touches_is_kept() -> None:
+    # The nose under a label obstacle: a plan out, made on the map freed around the vehicle,
+    # is kept while it is driven, not dropped every tick for the labels it starts in.
+    free = np.ones((N, N), bool)
+    world = world_of(free)
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav.perceive()
+    nose = nav.vehicle.length - nav.vehicle.rear_overhang
+    label = nav.grid.world_to_cells(np.array([(60.0 + nose + 0.05, 60.0)]))
+    nav.grid.set_cells(label, OCCUPIED)
+    out = np.array([(60.0 - 0.1 * k, 60.0, 0.0, -1.0) for k in range(20)])
+    assert nav.tight_planner.collides(nav.grid, out[0, :3])  # it starts in the labels
+    assert nav._still_clear(out)
+    nav.mapper.hazard_core[label[:, 1], label[:, 0]] = True  # a hazard is another matter
+    assert not nav._still_clear(out)

@@ -115,7 +115,7 @@ class NavConfig:
     obstacle_distance: float = 1.0  # metres from the footprint at which that cost falls to 0
     recovery_after: float = 3.0  # seconds without a plan before label obstacles nearby go
     recovery_radius: float = 12.0  # metres around the vehicle whose label obstacles go
-    recovery_moved: float = 2.0  # metres: nearer where they last went, back up instead
+    recovery_moved: float = 2.0  # metres: nearer where the last recovery ran, the next one
     backup_distance: float = 4.0  # metres a recovery backs up along the driven trail, at most
     backup_min: float = 0.8  # metres: a shorter clear way back (or on) is not taken
     creep_distance: float = 2.0  # metres a recovery creeps forward for another view, at most

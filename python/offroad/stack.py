@@ -255,9 +255,10 @@ class NavStack:
         self.trail: deque[tuple[float, float, float]] = deque()
         self._trail_length = 0.0
         self._backup: np.ndarray | None = None  # the trajectory `back_up` set
-        self._forgot_at: tuple[float, float] | None = None  # where labels were last forgotten
         self._creep: np.ndarray | None = None  # the trajectory `creep_forward` set
-        self._last_recovery = ""  # the recovery behaviour that ran last
+        # Where the last recovery ran, and which behaviour of `recover`'s cycle comes next.
+        self._recovery_at: tuple[float, float] | None = None
+        self._recovery_next = 0
         self._footprint = footprint_points(self.vehicle)
         self._fine_footprint = footprint_points(self.vehicle, spacing=cfg.footprint_spacing)
 
@@ -534,13 +535,14 @@ class NavStack:
           `recovery_radius` of the vehicle go, and the tracker's memory with them, so that the
           next tick asks the reasoner again and the next frames map them anew (a wrong answer,
           carried from frame to frame by the tracker, can otherwise hold the vehicle for good);
-        - with none to forget, or where labels were forgotten already (within
-          `recovery_moved` of here: the reasoner gave the same answer again), back up
-          `backup_distance` along the trail, for room to turn; or, where the last recovery
-          backed up or there is no trail to back along (at the start), creep forward
-          (`creep_forward`): a view from nearer gives other masks, and with them other
-          answers, where the same view would give the same. Recoveries escalate as ROS
-          navigation's do: a vehicle that stays put gets the next behaviour, not the same one."""
+        - back up `backup_distance` along the trail, for room to turn;
+        - creep forward (`creep_forward`): a view from nearer gives other masks, and with them
+          other answers, where the same view gives the same (at the start there is no trail to
+          back along).
+        Where the vehicle stays put (within `recovery_moved` of where the last one ran), the
+        behaviours after the dead end's take turns in that order, as ROS navigation's
+        recoveries escalate and cycle: a vehicle that stays put gets the next behaviour, not the
+        same one (the reasoner gives the same view the same answer)."""
         cfg = self.config
         if self.trajectory is not None:
             self.blocked_since = None
@@ -555,21 +557,15 @@ class NavStack:
         if back > 0 and self.back_up(max(back, cfg.backup_distance)):
             return  # a dead end: the way on is the way back
         here = (self.state.x, self.state.y)
-        again = (
-            self._forgot_at is not None and math.dist(here, self._forgot_at) < cfg.recovery_moved
-        )
-        if not again and self.forget_labels():
-            self._forgot_at = here
-            self._last_recovery = "forget labels"
-            return
-        order = [self.back_up, self.creep_forward]
-        if self._last_recovery == "back up":
-            order.reverse()
-        for behaviour in order:
-            if behaviour():
+        if self._recovery_at is None or math.dist(here, self._recovery_at) >= cfg.recovery_moved:
+            self._recovery_next = 0  # a new place: the cycle starts again
+        self._recovery_at = here
+        cycle = (self.forget_labels, self.back_up, self.creep_forward)
+        for k in range(len(cycle)):
+            i = (self._recovery_next + k) % len(cycle)
+            if cycle[i]():
+                self._recovery_next = i + 1
                 return
-        if again:
-            self.forget_labels()  # no way back nor on: asking again is all that is left
 
     def _path_back_along_trail(self) -> float:
         """How many metres of the driven trail, from the vehicle back, the global path runs
@@ -661,7 +657,6 @@ class NavStack:
         self.trajectory = self._backup = traj
         self._trajectory_t = self.t
         self.recoveries["back up"] += 1
-        self._last_recovery = "back up"
         self._fault("recovery", f"backing up {length:.1f} m along the driven trail")
         self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)
         self.follower.set_path(traj)
@@ -690,7 +685,6 @@ class NavStack:
         self.trajectory = self._creep = traj
         self._trajectory_t = self.t
         self.recoveries["creep forward"] += 1
-        self._last_recovery = "creep forward"
         self._fault("recovery", f"creeping {length:.1f} m forward for another view")
         self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)
         self.follower.set_path(traj)
@@ -1027,9 +1021,10 @@ class NavStack:
             return False
         d = np.hypot(trajectory[:, 0] - self.state.x, trajectory[:, 1] - self.state.y)
         rest = trajectory[int(np.argmin(d)) :: self.config.clear_check_stride]
-        # The way back along the trail is checked as `back_up` checked it.
+        # The way back along the trail is checked as `back_up` checked it, and a way out
+        # planned past the labels the vehicle touches (`_unstuck_grid`) is not dropped for them.
         grid = self._hazard_grid() if trajectory is self._backup else self.grid
-        return len(rest) > 1 and not any(self.tight_planner.collides(grid, p[:3]) for p in rest)
+        return len(rest) > 1 and not self._hits([tuple(p[:3]) for p in rest], grid)
 
 
 def _retrace(poses: list[tuple[float, float, float]]) -> np.ndarray:
