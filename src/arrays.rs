@@ -228,3 +228,25 @@ pub fn costs(obj: &Bound<'_, PyAny>, arg: &str, ndim: usize) -> PyResult<(Vec<us
         describe(arr)
     )))
 }
+
+/// `obj` as a read-only 1-D numpy array of `T` (`dtype` names it in the error).
+pub fn vector<'py, T: numpy::Element>(
+    obj: &Bound<'py, PyAny>,
+    arg: &str,
+    dtype: &str,
+) -> PyResult<PyReadonlyArray1<'py, T>> {
+    obj.extract().map_err(|_| {
+        PyTypeError::new_err(format!(
+            "{arg}: expected a numpy array of dtype {dtype} and shape (N,)"
+        ))
+    })
+}
+
+/// The elements of `a`, which must be contiguous.
+pub fn contiguous<'a, T: numpy::Element>(
+    a: &'a PyReadonlyArray1<'_, T>,
+    arg: &str,
+) -> PyResult<&'a [T]> {
+    a.as_slice()
+        .map_err(|_| PyValueError::new_err(format!("{arg}: expected a contiguous array")))
+}

@@ -2,32 +2,13 @@
 //! (`planner_core::camera_ground`).
 
 use numpy::PyUntypedArrayMethods;
-use numpy::{IntoPyArray, PyArray1, PyReadonlyArray1, PyReadonlyArray2};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use numpy::{IntoPyArray, PyArray1, PyReadonlyArray2};
+use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 
+use crate::arrays::{contiguous, vector};
 use crate::errors::run_detached;
 use planner_core::camera_ground::{ground, HeightField, March, Strip, View};
-
-fn vector<'py, T: numpy::Element>(
-    obj: &Bound<'py, PyAny>,
-    arg: &str,
-    dtype: &str,
-) -> PyResult<PyReadonlyArray1<'py, T>> {
-    obj.extract().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "{arg}: expected a numpy array of dtype {dtype} and shape (N,)"
-        ))
-    })
-}
-
-fn contiguous<'a, T: numpy::Element>(
-    a: &'a PyReadonlyArray1<'_, T>,
-    arg: &str,
-) -> PyResult<&'a [T]> {
-    a.as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{arg}: expected a contiguous array")))
-}
 
 type Hits<'py> = (
     Bound<'py, PyArray1<i64>>,

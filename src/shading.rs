@@ -5,28 +5,9 @@ use numpy::{IntoPyArray, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonl
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
+use crate::arrays::{contiguous, vector};
 use crate::errors::run_detached;
 use planner_core::shading::{Returns, Shading, LOOKS};
-
-fn vector<'py, T: numpy::Element>(
-    obj: &Bound<'py, PyAny>,
-    arg: &str,
-    dtype: &str,
-) -> PyResult<PyReadonlyArray1<'py, T>> {
-    obj.extract().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "{arg}: expected a numpy array of dtype {dtype} and shape (N,)"
-        ))
-    })
-}
-
-fn contiguous<'a, T: numpy::Element>(
-    a: &'a PyReadonlyArray1<'_, T>,
-    arg: &str,
-) -> PyResult<&'a [T]> {
-    a.as_slice()
-        .map_err(|_| PyValueError::new_err(format!("{arg}: expected a contiguous array")))
-}
 
 fn looks(obj: &Bound<'_, PyAny>, arg: &str) -> PyResult<[f32; LOOKS]> {
     let a: PyReadonlyArray1<'_, f32> = vector(obj, arg, "float32")?;

@@ -75,6 +75,17 @@ class KnownMap(Navigator):
         self.plan()
 
 
+def open_ground(config: NavConfig | None = None, sensed: bool = True) -> KnownMap:
+    """The vehicle at (60, 60) facing east on open flat ground, bound 30 m east, with `config`;
+    `sensed` once (the first tick's map and plans) unless told not to."""
+    world = world_of(np.ones((N, N), bool))
+    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
+    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"), config=config)
+    if sensed:
+        nav.perceive()
+    return nav
+
+
 def drive(
     world: World, start: tuple[float, float, float], goal: tuple[float, float]
 ) -> tuple[KnownMap, RunResult]:
@@ -126,10 +137,7 @@ def test_turns_round_in_a_trail() -> None:
 
 @pytest.mark.parametrize("length", [0.0, 0.5])
 def test_backing_up_needs_a_clear_trail(length: float) -> None:
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav = open_ground(sensed=False)
     if length:
         nav.trail.append((60.0 - length, 60.0, 0.0))
     assert not nav.back_up()
@@ -165,10 +173,7 @@ def test_backing_up_follows_the_trail_and_stops_short_of_a_wall() -> None:
 
 
 def test_forgetting_labels_asks_the_reasoner_again() -> None:
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav = open_ground(sensed=False)
     assert not nav.forget_labels()  # nothing to forget: nothing done
     nav.grid.set_cells(np.array([(310, 300), (311, 300)]), OCCUPIED)  # label obstacles, 2 m on
     old = nav.tracker
@@ -184,11 +189,7 @@ def test_backing_up_retraces_a_stretch_driven_in_reverse_forwards() -> None:
     # The vehicle reversed west along y = 60 (facing east all the while) to where it stands:
     # the way back along that trail is forwards, east. A back-up that drove it in reverse went
     # the other way, off the trail (into a ditch, once).
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
-    nav.perceive()
+    nav = open_ground()
     for x in np.arange(66.0, 60.0, -0.5):
         nav.trail.append((float(x), 60.0, 0.0))  # driven westwards in reverse
     nav.trail.append(nav.state.pose)
@@ -201,21 +202,12 @@ def test_backing_up_retraces_a_stretch_driven_in_reverse_forwards() -> None:
 def test_a_plan_that_backs_into_ground_never_seen_is_refused() -> None:
     # Nothing seen behind the vehicle: backing up over it is blind past `blind_backup` (a
     # short nudge back, as a three-point turn's, is taken).
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
+    nav = open_ground(sensed=False)
     back = np.array([(60.0 - 0.1 * k, 60.0, 0.0, -1.0) for k in range(12)])
     assert nav.config.blind_backup == pytest.approx(0.6)
     assert nav._reverses_blind(back)  # 1.1 m over never-seen cells
     assert not nav._reverses_blind(back[:6])  # 0.5 m
-    strict = KnownMap(
-        world,
-        scen,
-        make_segmenter("classical"),
-        make_reasoner("oracle"),
-        config=NavConfig(blind_backup=0.0),
-    )
+    strict = open_ground(NavConfig(blind_backup=0.0), sensed=False)
     assert strict._reverses_blind(back[:6])
     g = nav.grid
     cells = g.world_to_cells(
@@ -230,11 +222,7 @@ def test_backing_up_passes_labels_mapped_on_the_driven_trail() -> None:
     # mapped as an obstacle in front of and over its nose: the way back along the trail is
     # still clear (it stood at every pose of it), though the map's labels say otherwise; a
     # hazard of the geometric check does block it.
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
-    nav.perceive()
+    nav = open_ground()
     for x in np.arange(54.0, 60.0, 0.5):
         nav.trail.append((float(x), 60.0, 0.0))
     nav.trail.append(nav.state.pose)
@@ -252,8 +240,7 @@ def test_backing_up_passes_labels_mapped_on_the_driven_trail() -> None:
     assert tr is not None and (tr[:-1, 3] == -1.0).all() and tr[-1, 0] < 57.0
     assert nav._still_clear(tr)  # kept while it is driven, not dropped for the labels
     # A hazard on the way back stops it there.
-    nav2 = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
-    nav2.perceive()
+    nav2 = open_ground()
     nav2.trail.extend(nav.trail)
     nav2.mapper.hazard_core[300, 280:283] = True  # x = 56.0 to 56.6 m, y = 60 m
     nav2.grid.set_cells(np.array([(280, 300), (281, 300), (282, 300)]), OCCUPIED)
@@ -266,11 +253,7 @@ def test_recoveries_escalate_where_the_vehicle_stays() -> None:
     # Stopped with label obstacles around: the first recovery forgets them; where the
     # reasoner's answer maps them again and the vehicle has not moved, the next backs up, the
     # one after creeps forward, and then the labels go again.
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
-    nav.perceive()
+    nav = open_ground()
     for x in np.arange(52.0, 60.0, 0.5):
         nav.trail.append((float(x), 60.0, 0.0))
     nav.trail.append(nav.state.pose)
@@ -307,11 +290,7 @@ def test_the_committed_path_gives_way_when_no_way_along_it_is_found() -> None:
     # The replanning hysteresis keeps the global path the vehicle follows while a new plan is
     # not much cheaper; once no local search finds a way along it (a turn the vehicle has no
     # room for), the new plan takes over, however it compares.
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
-    nav.perceive()
+    nav = open_ground()
     assert nav.global_path is not None and nav.trajectory is not None
     old = nav.global_path.copy()
     start = nav.centre_cell()
@@ -326,11 +305,7 @@ def test_creeping_forward_for_another_view_at_the_start() -> None:
     # At the start there is no trail to back along: where the labels were forgotten already
     # and the vehicle has not moved, the next recovery creeps straight ahead, and stops short
     # of an obstacle on the map.
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
-    nav.perceive()
+    nav = open_ground()
     nose = nav.vehicle.length - nav.vehicle.rear_overhang
     wall = nav.grid.world_to_cells(np.array([(60.0 + nose + 1.5, y) for y in (59.6, 60.0, 60.4)]))
     nav.grid.set_cells(wall, OCCUPIED)
@@ -351,11 +326,7 @@ def test_the_collision_monitor_trusts_a_plan_tracked_within_its_margin() -> None
     # A rock straight ahead; the plan curves left round it. A vehicle on the plan whose wheels
     # have not yet turned is not stopped for where straight wheels would take it; one off the
     # plan by more than the margin is.
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
-    nav.perceive()
+    nav = open_ground()
     nose = nav.vehicle.length - nav.vehicle.rear_overhang
     rock = nav.grid.world_to_cells(np.array([(60.0 + nose + 0.85, 59.3)]))
     nav.grid.set_cells(rock, OCCUPIED)
@@ -379,11 +350,7 @@ def test_the_collision_monitor_trusts_a_plan_tracked_within_its_margin() -> None
 def test_a_way_out_past_the_labels_the_vehicle_touches_is_kept() -> None:
     # The nose under a label obstacle: a plan out, made on the map freed around the vehicle,
     # is kept while it is driven, not dropped every tick for the labels it starts in.
-    free = np.ones((N, N), bool)
-    world = world_of(free)
-    scen = Scenario("hand-made", (60.0, 60.0, 0.0), (90.0, 60.0, 0.0))
-    nav = KnownMap(world, scen, make_segmenter("classical"), make_reasoner("oracle"))
-    nav.perceive()
+    nav = open_ground()
     nose = nav.vehicle.length - nav.vehicle.rear_overhang
     label = nav.grid.world_to_cells(np.array([(60.0 + nose + 0.05, 60.0)]))
     nav.grid.set_cells(label, OCCUPIED)
