@@ -49,14 +49,15 @@ def test_bad_seeds_on_the_command_line_exit_2() -> None:
 
 @pytest.fixture(scope="module")
 def failed_run() -> tuple[Navigator, object]:
-    """A run cut short by its time limit: 3 s on `short`, which takes about 13 s."""
+    """A run cut short by its time limit while it drives: 8 s on `short`, which takes about
+    17 s (its first 5 s are spent at the start: a misjudged view, forgotten)."""
     world, scen = build("short", 0)
     nav = Navigator(
         world,
         scen,
         make_segmenter("classical"),
         make_reasoner("oracle"),
-        config=NavConfig(max_time=3.0),
+        config=NavConfig(max_time=8.0),
     )
     return nav, nav.run()
 
@@ -66,7 +67,7 @@ def test_a_failed_run_gets_a_report_with_a_picture(failed_run: tuple[Navigator, 
     assert not result.reached  # type: ignore[attr-defined]
     f = failures.diagnose(nav, result)
     assert f.kind.startswith("time limit")
-    assert f.reason == "time limit (3 s)"
+    assert f.reason == "time limit (8 s)"
     assert f.searches and all(s["planner"] and s["outcome"] for s in f.searches)
     assert f.global_path and f.trajectory
     x, y, _ = f.pose
