@@ -250,3 +250,26 @@ pub fn contiguous<'a, T: numpy::Element>(
     a.as_slice()
         .map_err(|_| PyValueError::new_err(format!("{arg}: expected a contiguous array")))
 }
+
+/// `objs` as read-only float32 vectors (`names` name them in the errors).
+pub fn float32_vectors<'py>(
+    objs: &[&Bound<'py, PyAny>],
+    names: &[&str],
+) -> PyResult<Vec<PyReadonlyArray1<'py, f32>>> {
+    objs.iter()
+        .zip(names)
+        .map(|(obj, name)| vector::<f32>(obj, name, "float32"))
+        .collect()
+}
+
+/// The elements of each of `arrays`, which must be contiguous (`names` name them).
+pub fn slices<'a>(
+    arrays: &'a [PyReadonlyArray1<'_, f32>],
+    names: &[&str],
+) -> PyResult<Vec<&'a [f32]>> {
+    arrays
+        .iter()
+        .zip(names)
+        .map(|(arr, name)| contiguous(arr, name))
+        .collect()
+}

@@ -6,7 +6,7 @@ use numpy::{IntoPyArray, PyArray1, PyReadonlyArray2};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 
-use crate::arrays::{contiguous, vector};
+use crate::arrays::{contiguous, float32_vectors, slices, vector};
 use crate::errors::run_detached;
 use planner_core::camera_ground::{ground, HeightField, March, Strip, View};
 
@@ -74,16 +74,8 @@ pub fn ground_march<'py>(
     let tau = vector::<f64>(tau, "tau", "float64")?;
     let col = vector::<i64>(col, "col", "int64")?;
     let names = ["zeta", "hxy", "a", "b", "dz"];
-    let floats = [zeta, hxy, a, b, dz]
-        .iter()
-        .zip(names)
-        .map(|(obj, name)| vector::<f32>(obj, name, "float32"))
-        .collect::<PyResult<Vec<_>>>()?;
-    let f: Vec<&[f32]> = floats
-        .iter()
-        .zip(names)
-        .map(|(arr, name)| contiguous(arr, name))
-        .collect::<PyResult<_>>()?;
+    let floats = float32_vectors(&[zeta, hxy, a, b, dz], &names)?;
+    let f = slices(&floats, &names)?;
     let strip = Strip {
         tau: contiguous(&tau, "tau")?,
         col: contiguous(&col, "col")?,

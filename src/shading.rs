@@ -5,7 +5,7 @@ use numpy::{IntoPyArray, PyArray3, PyReadonlyArray1, PyReadonlyArray2, PyReadonl
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::arrays::{contiguous, vector};
+use crate::arrays::{contiguous, float32_vectors, slices, vector};
 use crate::errors::run_detached;
 use planner_core::shading::{Returns, Shading, LOOKS};
 
@@ -113,16 +113,8 @@ pub fn shade<'py>(
     let classes = vector::<u8>(classes, "classes", "uint8")?;
     let trunk = vector::<bool>(trunk, "trunk", "bool")?;
     let names = ["t", "x", "y", "z", "nx", "ny", "nz"];
-    let floats = [t, x, y, z, nx, ny, nz]
-        .iter()
-        .zip(names)
-        .map(|(obj, name)| vector::<f32>(obj, name, "float32"))
-        .collect::<PyResult<Vec<_>>>()?;
-    let f: Vec<&[f32]> = floats
-        .iter()
-        .zip(names)
-        .map(|(a, name)| contiguous(a, name))
-        .collect::<PyResult<_>>()?;
+    let floats = float32_vectors(&[t, x, y, z, nx, ny, nz], &names)?;
+    let f = slices(&floats, &names)?;
     let returns = Returns {
         index: contiguous(&index, "index")?,
         class: contiguous(&classes, "classes")?,
