@@ -18,6 +18,7 @@ from offroad.sim.camera import (
     BRACKET,
     FALLBACK_SLACK,
     FALLBACK_STEPS,
+    MARCH,
     NEWTON_STEPS,
     NEWTON_TOL,
     STEP_FAR,
@@ -361,16 +362,7 @@ def _args() -> tuple[list[np.ndarray], dict]:
         heading=0.0,
         mount_height=1.8,
         max_range=40.0,
-        step_rel=STEP_REL,
-        step_min=STEP_MIN,
-        step_max=STEP_MAX,
-        step_far=STEP_FAR,
-        step_rel_far=STEP_REL_FAR,
-        newton_steps=NEWTON_STEPS,
-        newton_tol=NEWTON_TOL,
-        bracket=BRACKET,
-        fallback_slack=FALLBACK_SLACK,
-        fallback_steps=FALLBACK_STEPS,
+        **MARCH,
     )
     return pos, kw
 

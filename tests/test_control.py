@@ -347,7 +347,7 @@ def test_smoothed_hybrid_astar_plans_are_driven_faster_as_closely(seed: int) -> 
     for i in [0, len(raw) - 1, *cusps]:
         assert np.allclose(smooth[i, :3], raw[i, :3])  # ends and cusps kept
     shift = max(distance_to(raw, x, y) for x, y in smooth[:, :2])
-    assert shift < 0.06  # measured 0.033 to 0.034
+    assert shift < 0.06  # measured 0.028 to 0.029
     assert not any(HybridAStar(VehicleParams()).collides(grid, p[:3]) for p in smooth)
     times, rears = [], []
     for traj in (raw, smooth):
@@ -359,7 +359,7 @@ def test_smoothed_hybrid_astar_plans_are_driven_faster_as_closely(seed: int) -> 
         f"seed {seed}: raw {times[0]:.1f} s, rear {rears[0]:.3f} m; smoothed {times[1]:.1f} s, "
         f"rear {rears[1]:.3f} m"
     )
-    assert times[1] < 0.8 * times[0]  # measured 0.63 to 0.65 of it
+    assert times[1] < 0.8 * times[0]  # measured 0.62 to 0.64 of it
     assert rears[1] < 0.12  # measured 0.018 to 0.098 (raw plans: up to 0.15 on seeds 0-19)
 
 

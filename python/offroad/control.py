@@ -93,8 +93,7 @@ def smooth_trajectory(trajectory: npt.ArrayLike, sigma: float) -> FloatArray:
     t = _path(trajectory, "trajectory", (4,))
     sigma = _number("sigma", sigma, low=0.0, strict=True)
     out = []
-    for r, run in enumerate(split_at_cusps(t)):
-        run = run.copy()
+    for r, run in enumerate(split_at_cusps(t)):  # copies of t's rows
         s = _arc_length(run[:, :2])
         n = len(run)
         if n >= 5 and s[-1] > 2.0 * sigma:
@@ -108,7 +107,7 @@ def smooth_trajectory(trajectory: npt.ArrayLike, sigma: float) -> FloatArray:
             smooth = w @ pts
             fade = np.clip(np.minimum(s, s[-1] - s) / (3.0 * sigma), 0.0, 1.0)[:, None]
             fade = fade * fade * (3.0 - 2.0 * fade)  # smoothstep: no kink where it starts
-            xy = run[:, :2] + fade * (smooth - run[:, :2])
+            xy = xy0 + fade * (smooth - xy0)
             step = np.gradient(xy, axis=0)
             heading = np.arctan2(step[:, 1], step[:, 0])
             if run[0, 3] < 0:

@@ -466,9 +466,9 @@ class NavStack:
         if self.trajectory is None or abs(s.speed) < 0.05:
             return
         reach = s.speed * s.speed / (2.0 * b.max_decel) + self.config.guard_margin
-        if self._on_plan():
+        k = self._plan_index()
+        if k is not None:
             tr = self.trajectory
-            k = int(np.argmin(np.hypot(tr[:, 0] - s.x, tr[:, 1] - s.y)))
             ahead = tr[k:][np.hypot(*(tr[k:, :2] - tr[k, :2]).T) <= reach]
             if self._hits([tuple(p[:3]) for p in ahead], self.grid):
                 self.trajectory = None
@@ -500,19 +500,19 @@ class NavStack:
         freed = self._unstuck_grid(grid)
         return any(self.tight_planner.collides(freed, p) for p in poses)
 
-    def _on_plan(self) -> bool:
-        """Whether the vehicle follows a searched plan (not a recovery's) within the margin it
-        was planned with: its rear axle's distance from the plan's nearest pose plus the swing
-        of its farthest corner with the heading error there."""
+    def _plan_index(self) -> int | None:
+        """The nearest pose of the trajectory where the vehicle follows a searched plan (not a
+        recovery's) within the margin it was planned with: its rear axle's distance from that
+        pose plus the swing of its farthest corner with the heading error there; else None."""
         tr = self.trajectory
         if tr is None or tr is self._backup or tr is self._creep:
-            return False
+            return None
         s, v = self.state, self.vehicle
         d = np.hypot(tr[:, 0] - s.x, tr[:, 1] - s.y)
         k = int(np.argmin(d))
         dh = abs((s.heading - tr[k, 2] + math.pi) % (2 * math.pi) - math.pi)
         corner = math.hypot(max(v.length - v.rear_overhang, v.rear_overhang), v.width / 2)
-        return float(d[k]) + corner * dh <= self.config.plan_margin
+        return k if float(d[k]) + corner * dh <= self.config.plan_margin else None
 
     def idle_until(self, t: float) -> None:
         """The control steps of `dt` from the current `t` to the one nearest `t` (where the
@@ -653,13 +653,9 @@ class NavStack:
             self.trail.pop()  # the trail now ends where the backing up will
         self.trail.append(rows[-1])
         self._trail_length = max(0.0, self._trail_length - length)
-        traj = _retrace(rows)
-        self.trajectory = self._backup = traj
-        self._trajectory_t = self.t
-        self.recoveries["back up"] += 1
-        self._fault("recovery", f"backing up {length:.1f} m along the driven trail")
-        self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)
-        self.follower.set_path(traj)
+        self._backup = self._drive_recovery(
+            _retrace(rows), "back up", f"backing up {length:.1f} m along the driven trail"
+        )
         return True
 
     def creep_forward(self, distance: float | None = None) -> bool:
@@ -681,14 +677,21 @@ class NavStack:
         if length < cfg.backup_min:
             self._fault("recovery", f"no clear way ahead ({length:.1f} m)")
             return False
-        traj = np.array(rows)
-        self.trajectory = self._creep = traj
-        self._trajectory_t = self.t
-        self.recoveries["creep forward"] += 1
-        self._fault("recovery", f"creeping {length:.1f} m forward for another view")
-        self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)
-        self.follower.set_path(traj)
+        self._creep = self._drive_recovery(
+            np.array(rows), "creep forward", f"creeping {length:.1f} m forward for another view"
+        )
         return True
+
+    def _drive_recovery(self, trajectory: np.ndarray, name: str, message: str) -> np.ndarray:
+        """Drives recovery `name`'s `trajectory` at `backup_speed` (counted in `recoveries`,
+        `message` its fault); returns it."""
+        cfg = self.config
+        self.trajectory, self._trajectory_t = trajectory, self.t
+        self.recoveries[name] += 1
+        self._fault("recovery", message)
+        self.follower.max_speed = min(cfg.backup_speed, self.speed_limit() or cfg.backup_speed)
+        self.follower.set_path(trajectory)
+        return trajectory
 
     def _hazard_grid(self) -> OccupancyGrid:
         """A copy of the map whose obstacles are the geometric check's own hazards only: what
@@ -873,7 +876,7 @@ class NavStack:
         is as clear as the planned one was (`planner`'s footprint on `grid`, every pose), so
         that the vehicle may drive it faster; else as planned."""
         sigma = self.config.smooth_sigma
-        if sigma <= 0.0 or len(trajectory) < 5:
+        if sigma <= 0.0:
             return trajectory
         smooth = smooth_trajectory(trajectory, sigma)
         if any(planner.collides(grid, p[:3]) for p in smooth):

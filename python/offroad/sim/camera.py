@@ -84,6 +84,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import TypedDict
 
 import cv2
 import numpy as np
@@ -600,6 +601,34 @@ class _GroundHits:
     dz: np.ndarray
 
 
+class _MarchConstants(TypedDict):
+    step_rel: float
+    step_min: float
+    step_max: float
+    step_far: float
+    step_rel_far: float
+    newton_steps: int
+    newton_tol: float
+    bracket: float
+    fallback_slack: float
+    fallback_steps: int
+
+
+# The ground march's constants, as `ground_march` takes them.
+MARCH: _MarchConstants = {
+    "step_rel": STEP_REL,
+    "step_min": STEP_MIN,
+    "step_max": STEP_MAX,
+    "step_far": STEP_FAR,
+    "step_rel_far": STEP_REL_FAR,
+    "newton_steps": NEWTON_STEPS,
+    "newton_tol": NEWTON_TOL,
+    "bracket": BRACKET,
+    "fallback_slack": FALLBACK_SLACK,
+    "fallback_steps": FALLBACK_STEPS,
+}
+
+
 def _ground(field: _Field, strip: _Strip, params: CameraParams, cam: CameraPose) -> _GroundHits:
     """The ground every pixel sees first, if any within range (and a little beyond): steps 1
     and 2 of the module's text, by the Rust core's `ground_march` (the rule is in
@@ -620,16 +649,7 @@ def _ground(field: _Field, strip: _Strip, params: CameraParams, cam: CameraPose)
         heading=float(cam.vehicle[2]),
         mount_height=float(params.mount_height),
         max_range=float(params.max_range),
-        step_rel=STEP_REL,
-        step_min=STEP_MIN,
-        step_max=STEP_MAX,
-        step_far=STEP_FAR,
-        step_rel_far=STEP_REL_FAR,
-        newton_steps=NEWTON_STEPS,
-        newton_tol=NEWTON_TOL,
-        bracket=BRACKET,
-        fallback_slack=FALLBACK_SLACK,
-        fallback_steps=FALLBACK_STEPS,
+        **MARCH,
     )
     return _GroundHits(strip.order[pos], t, dx, dy, strip.dz[pos])
 
