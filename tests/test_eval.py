@@ -416,9 +416,9 @@ class Scripted:
     def choose(self, query: Query) -> Answer:
         design = (
             "full_context"
-            if "You are the perception system" in query.prompt
+            if "You are a driving agent" in query.prompt
             else "specific"
-            if "that is," in query.prompt
+            if "Which mask number is" in query.prompt
             else "general"
         )
         fmt = "collage" if query.shown.shape[1] > query.image.shape[1] else "annotated"
@@ -470,7 +470,9 @@ def test_the_prompt_study_tables(quadrants: Path, tmp_path: Path) -> None:
     assert best == "specific-mnp-collage" and cell.total == 2.0
     assert cell.miou == pytest.approx((2500 / 3250 + 4500 / 5100) / 2)
     md = (tmp_path / "out" / "prompts.md").read_text()
-    assert "| scripted | 1.0/2 | 1.0/2 | 0.0/2 |" in md and "| 2.0/2 |" in md
+    # annotated MNP FC, G, S, then annotated SNP FC, G, S (the paper's order)
+    assert "| scripted | 1.0/2 | 1.0/2 | 1.0/2 | 1.0/2 | 1.0/2 | 0.0/2 |" in md
+    assert "| 2.0/2 |" in md
     assert len((tmp_path / "out" / "prompts.csv").read_text().strip().splitlines()) == 1 + 12 * 4
     with pytest.raises(ValueError, match="^reasoners: reasoner objects run in this process"):
         study.evaluate(

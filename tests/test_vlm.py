@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from helpers import REAL, needs_real_frames
+from helpers import REAL, SHARED_DATA, needs_real_frames
 from offroad.cli import app
 from offroad.eval import datasets
 from offroad.eval import segmentation as ev
@@ -88,25 +88,104 @@ def test_parser_snp_drops_and_types() -> None:
 # --- prompts ---------------------------------------------------------------------------------
 
 
-def test_twelve_prompts_by_name() -> None:
-    assert len(PROMPTS) == 12
-    for name, spec in PROMPTS.items():
-        text = build_prompt(spec, [1, 2, 3])
-        assert text and spec.name == name
-        assert ("exactly one number" in text) == spec.single
-        assert ("on the left" in text) == (spec.format == "collage")
+# The paper's prompts, word for word (its text, as ../shared/PAPER.md quotes it).
+PAPER_QUOTES = {
+    # (prompt, task, terrain): the paper's text
+    ("main-mnp-collage", "drivable area", None): "Given a collage of original image and "
+    "corresponding segmentation masks. Identify all drivable areas. Drivable areas include "
+    "dirt, sand, asphalt, gravel, mulch, concrete, and rockbed given they are obstacle free. "
+    "Output numbers only.",
+    ("specific-snp-annotated", "open trail", None): "Which mask number is the dirt path? "
+    "Output number only.",
+    ("specific-mnp-annotated", "open trail", ("the dirt path", "the grass path")): "Which mask "
+    "number is the dirt path and which mask number is the grass path? Output numbers only.",
+    ("general-mnp-annotated", "drivable area", None): "Identify the number(s) on the mask(s) "
+    "marking the drivable surface(s). Output number(s) only.",
+    ("full_context-snp-collage", "drivable area", None): "You are a driving agent for an "
+    "offroad car. Given a collage of original image and corresponding segmentation masks. "
+    "Identify the drivable area. Drivable areas include dirt, sand, asphalt, gravel, mulch, "
+    "concrete, patchy grass and rockbed. Output one mask number only.",
+}
+
+
+def test_the_paper_prompts_word_for_word() -> None:
+    for (name, task, terrain), quote in PAPER_QUOTES.items():
+        assert build_prompt(prompt_spec(name), [1, 2, 3], task=task, terrain=terrain) == quote
+
+
+@pytest.mark.skipif(not (SHARED_DATA.parent / "PAPER.md").is_file(), reason="no ../shared/PAPER.md")
+def test_the_paper_prompts_match_paper_md() -> None:
+    """Each of the paper's prompts quoted in ../shared/PAPER.md is one of ours, to the letter."""
+    import re
+
+    text = (SHARED_DATA.parent / "PAPER.md").read_text()
+    section = text.split("## Its prompts, word for word")[1].split("\n## ")[0]
+    quotes = []
+    for block in re.findall(r"((?:^ *> .*\n)+)", section, flags=re.M):
+        joined = " ".join(line.strip()[2:].strip() for line in block.splitlines())
+        quotes += re.findall(r'"([^"]+)"', joined)
+    assert len(quotes) == 5, quotes
+    assert sorted(quotes) == sorted(PAPER_QUOTES.values())
+
+
+def test_prompt_kinds_and_formats_change_only_their_sentence() -> None:
+    collage = "Given a collage of original image and corresponding segmentation masks."
+    for design in ("specific", "general", "full_context", "main"):
+        for task in ("drivable area", "open trail"):
+            text = {
+                (k, f): build_prompt(prompt_spec(f"{design}-{k}-{f}"), [1, 2], task=task)
+                for k in ("snp", "mnp")
+                for f in ("annotated", "collage")
+            }
+            for k in ("snp", "mnp"):
+                assert collage in text[(k, "collage")] and collage not in text[(k, "annotated")]
+                assert text[(k, "collage")].replace(collage + " ", "") == text[(k, "annotated")]
+            snp, mnp = text[("snp", "annotated")], text[("mnp", "annotated")]
+            assert snp.split(" Output ")[0] == mnp.split(" Output ")[0]  # only the last sentence
+            assert snp.endswith(("Output one mask number only.", "Output number only."))
+            assert mnp.endswith(("Output numbers only.", "Output number(s) only."))
+
+
+def test_prompt_parameters() -> None:
+    assert len(PROMPTS) == 16  # the study's twelve and the main example's four
     specific = build_prompt(prompt_spec("specific-mnp-annotated"), [1], classes=("dirt", "gravel"))
-    assert "dirt or gravel" in specific
+    assert specific == "Which mask number is the dirt or gravel? Output numbers only."
+    trail = build_prompt(prompt_spec("specific-snp-collage"), [1], task="open trail")
+    assert trail.endswith("Which mask number is the dirt path? Output number only.")
     general = build_prompt(prompt_spec("general-mnp-annotated"), [1], classes=("dirt", "gravel"))
-    assert "dirt" not in general
-    full = build_prompt(prompt_spec("full_context-snp-collage"), [4, 7], task="open trail")
-    assert "4, 7" in full and "open trail" in full
+    assert "dirt" not in general  # General says nothing about the scene
+    full = build_prompt(prompt_spec("full_context-mnp-annotated"), [1], task="open trail")
+    assert "Identify the open trail." in full
+    mine = build_prompt(prompt_spec("full_context-mnp-annotated"), [1], classes=["mud"])
+    assert "Drivable areas include mud." in mine
     with pytest.raises(ValueError, match="^prompt"):
         prompt_spec("specific-mnp")
     with pytest.raises(ValueError, match="^task"):
         build_prompt(prompt_spec(), [1], task="road")
     with pytest.raises(ValueError, match="^classes"):
-        build_prompt(prompt_spec(), [1], classes=())
+        build_prompt(prompt_spec("main-mnp-collage"), [1], classes=())
+    with pytest.raises(ValueError, match="^terrain"):
+        build_prompt(prompt_spec(), [1], terrain=["the dirt path", " "])
+    with pytest.raises(ValueError, match="^prompt_set"):
+        build_prompt(prompt_spec(), [1], prompt_set="mine")
+
+
+def test_the_offroad_prompt_set_keeps_the_earlier_texts() -> None:
+    for name, spec in PROMPTS.items():
+        text = build_prompt(spec, [1, 2, 3], prompt_set="offroad")
+        assert text and spec.name == name
+        assert ("exactly one number" in text) == spec.single
+        assert ("on the left" in text) == (spec.format == "collage")
+    specific = build_prompt(
+        prompt_spec("specific-mnp-annotated"), [1], classes=("dirt", "gravel"), prompt_set="offroad"
+    )
+    assert "dirt or gravel" in specific
+    full = build_prompt(
+        prompt_spec("full_context-snp-collage"), [4, 7], task="open trail", prompt_set="offroad"
+    )
+    assert "4, 7" in full and "open trail" in full
+    main = build_prompt(prompt_spec("main-mnp-collage"), [1], prompt_set="offroad")
+    assert main == build_prompt(prompt_spec("specific-mnp-collage"), [1], prompt_set="offroad")
 
 
 # --- the oracle ------------------------------------------------------------------------------
@@ -294,3 +373,23 @@ def test_cli_segment_with_a_reasoner(tmp_path: Path) -> None:
         app, ["segment", str(photo), "--out", str(out), "--reasoner", "heuristic", "--prompt", "x"]
     )
     assert bad.exit_code == 2 and "prompt" in bad.output
+
+
+def test_prompt_set_is_checked_where_it_is_given(tmp_path: Path) -> None:
+    from offroad.config import NavConfig
+
+    assert NavConfig().prompt_set == "paper"
+    with pytest.raises(ValueError, match="^prompt_set"):
+        NavConfig(prompt_set="mine")
+    with pytest.raises(ValueError, match="^terrain"):
+        NavConfig(terrain=("",))
+    image = np.zeros((90, 120, 3), np.uint8)
+    image[40:] = (150, 120, 90)
+    photo = tmp_path / "a.png"
+    cv2.imwrite(str(photo), image)
+    run = CliRunner().invoke
+    common = ["segment", str(photo), "--out", str(tmp_path / "o"), "--reasoner", "heuristic"]
+    ok = run(app, [*common, "--prompt-set", "offroad", "--terrain", "the dirt path"])
+    assert ok.exit_code == 0, ok.output
+    bad = run(app, [*common, "--prompt-set", "mine"])
+    assert bad.exit_code == 2 and "prompt_set: expected one of" in bad.output

@@ -136,7 +136,9 @@ class NavConfig:
     unjudged_unknown: bool = True  # pixels in no numbered mask add nothing to the map
     geometry: bool = True  # the geometric check (steps, walls, ditches) on top of the labels
     prompt: str = "specific-mnp-collage"  # the VLM prompt (offroad.vlm.prompts)
+    prompt_set: str = "paper"  # its wording: the paper's, or "offroad" (this project's)
     task: str = "open trail"  # what the prompt asks for
+    terrain: tuple[str, ...] | None = None  # what a Specific prompt names (None: the task's)
 
     def __post_init__(self) -> None:
         for name in (
@@ -202,6 +204,9 @@ class NavConfig:
             raise ValueError(
                 f"fault_slowdown: expected a fraction in [0, 1], got {self.fault_slowdown!r}"
             )
+        from offroad.vlm.prompts import build_prompt, prompt_spec
+
+        build_prompt(prompt_spec(self.prompt), [1], None, self.task, self.terrain, self.prompt_set)
 
 
 @dataclass(frozen=True)

@@ -357,6 +357,8 @@ class NavStack:
                 task=self.config.task,
                 points=frame.points,
                 labels=frame.drivable,
+                terrain=self.config.terrain,
+                prompt_set=self.config.prompt_set,
             )
         except Exception as e:  # a backend that raises is a fault, never a crash
             raise PerceptionFault(f"{type(e).__name__}: {e}") from e

@@ -67,6 +67,27 @@ SegmenterOpt = Annotated[
     typer.Option(help="'classical', 'sam2:CHECKPOINT[:CONFIG]' or 'sam2:random[:SIZE]'."),
 ]
 TaskOpt = Annotated[str, typer.Option(help="'drivable area' or 'open trail'.")]
+PromptOpt = Annotated[
+    str, typer.Option(help="DESIGN-KIND-FORMAT, e.g. general-snp-annotated or main-mnp-collage.")
+]
+PromptSetOpt = Annotated[
+    str,
+    typer.Option(help="The prompts' wording: 'paper' (the paper's, word for word) or 'offroad'."),
+]
+TerrainOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="What a Specific prompt names, comma-separated (e.g. 'the dirt path,the grass "
+        "path'; default: 'the dirt path' for the open trail, the drivable classes otherwise)."
+    ),
+]
+
+
+def terrain_list(terrain: str | None) -> list[str] | None:
+    """The --terrain phrases as a list (None: the task's default)."""
+    return None if terrain is None else [t.strip() for t in terrain.split(",")]
+
+
 DatasetOpt = Annotated[str, typer.Option(help="orfd, rugd, rellis3d, o2dtd or generic.")]
 RootOpt = Annotated[
     Path | None,

@@ -17,14 +17,18 @@ from offroad.cli.common import (
     FreshOpt,
     HelpGroup,
     LimitOpt,
+    PromptOpt,
+    PromptSetOpt,
     RayOpt,
     RootOpt,
     SegmenterOpt,
     SkipBadOpt,
     TaskOpt,
+    TerrainOpt,
     WorkersOpt,
     console,
     fail,
+    terrain_list,
     user_errors,
 )
 
@@ -166,8 +170,10 @@ def eval_seg(
             "masks), 'openai:MODEL[@BASE_URL]' or a chain 'A,B'."
         ),
     ] = "heuristic",
-    prompt: Annotated[str, typer.Option(help="DESIGN-KIND-FORMAT.")] = "specific-mnp-collage",
+    prompt: PromptOpt = "specific-mnp-collage",
+    prompt_set: PromptSetOpt = "paper",
     task: TaskOpt = "drivable area",
+    terrain: TerrainOpt = None,
     best_of: Annotated[
         int, typer.Option(min=1, help="Ask N times per image and keep the best (best-of-N).")
     ] = 1,
@@ -197,8 +203,16 @@ def eval_seg(
         prompt,
         task,
         best_of,
+        prompt_set,
+        terrain_list(terrain),
     )
-    folder = out or run_folder("eval-seg", dataset, segmenter, reasoner, prompt)
+    folder = out or run_folder(
+        "eval-seg",
+        dataset,
+        segmenter,
+        reasoner,
+        prompt + ("" if prompt_set == "paper" else "-offroad"),
+    )
     report = _run(
         f"eval seg {dataset}",
         ev.evaluate,
@@ -238,6 +252,8 @@ def eval_prompts(
         typer.Option(min=0.0, max=1.0, help="Share of the drivable truth that is enough space."),
     ] = 0.5,
     task: TaskOpt = "drivable area",
+    prompt_set: PromptSetOpt = "paper",
+    terrain: TerrainOpt = None,
     out: Annotated[
         Path | None,
         typer.Option(help="Output folder (default: out/eval-prompts/DATASET/SEGMENTER/REASONERS)."),
@@ -261,9 +277,14 @@ def eval_prompts(
         majority,
         coverage,
         task,
+        prompt_set=prompt_set,
+        terrain=terrain_list(terrain),
     )
     folder = out or run_folder(
-        "eval-prompts", dataset, segmenter, "+".join(reasoner or ["heuristic"])
+        "eval-prompts",
+        dataset,
+        segmenter,
+        "+".join(reasoner or ["heuristic"]) + ("" if prompt_set == "paper" else "-offroad"),
     )
     report = _run(
         f"eval prompts {dataset}",

@@ -9,7 +9,17 @@ from typing import Annotated
 import typer
 
 from offroad.cli import tables
-from offroad.cli.common import SegmenterOpt, TaskOpt, console, say, user_errors
+from offroad.cli.common import (
+    PromptOpt,
+    PromptSetOpt,
+    SegmenterOpt,
+    TaskOpt,
+    TerrainOpt,
+    console,
+    say,
+    terrain_list,
+    user_errors,
+)
 from offroad.config import SEGMENT_MAX_SIDE as MAX_SIDE
 
 
@@ -24,10 +34,10 @@ def segment(
         str | None,
         typer.Option(help="'heuristic', 'openai:MODEL[@BASE_URL]', or a chain 'A,B'."),
     ] = None,
-    prompt: Annotated[
-        str, typer.Option(help="DESIGN-KIND-FORMAT, e.g. general-snp-annotated.")
-    ] = "specific-mnp-collage",
+    prompt: PromptOpt = "specific-mnp-collage",
+    prompt_set: PromptSetOpt = "paper",
     task: TaskOpt = "drivable area",
+    terrain: TerrainOpt = None,
 ) -> None:
     """Segment a photo from the prompt grid, number the masks, and write annotated.png,
     collage.png and masks.npz (masks (K, H, W) bool, ids (K,), anchors (K, 2)); with
@@ -60,7 +70,15 @@ def segment(
 
     with user_errors(ValueError, TypeError, ImportError):
         thinker = make_reasoner(reasoner)
-        answer = ask(thinker, rgb, result, prompt, task=task)
+        answer = ask(
+            thinker,
+            rgb,
+            result,
+            prompt,
+            task=task,
+            terrain=terrain_list(terrain),
+            prompt_set=prompt_set,
+        )
     drivable, overlay = out / "drivable.png", out / "drivable_overlay.png"
     with user_errors(OSError, prefix=f"out: could not write into {out}: "):
         write_mask(drivable, answer.mask)

@@ -44,15 +44,14 @@ from offroad.perception.masks import Regions, iou
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import parse_spec
 from offroad.vlm import Reasoner, ask, make_reasoner
-from offroad.vlm.prompts import PROMPTS
+from offroad.vlm.prompts import PROMPTS, STUDY_DESIGNS, build_prompt, prompt_spec
 
-DESIGN_ORDER = ("full_context", "general", "specific")
-# The paper's column order: format, then output constraint, then linguistic design.
+# The paper's column order: format, then output constraint (MNP first), then linguistic design.
 COLUMNS = tuple(
-    f"{d}-{k}-{f}" for f in ("annotated", "collage") for k in ("snp", "mnp") for d in DESIGN_ORDER
+    f"{d}-{k}-{f}" for f in ("annotated", "collage") for k in ("mnp", "snp") for d in STUDY_DESIGNS
 )
-assert sorted(COLUMNS) == sorted(PROMPTS)
-SHORT = {"full_context": "FC", "general": "G", "specific": "S"}
+assert set(COLUMNS) <= set(PROMPTS)
+SHORT = {"full_context": "FC", "general": "G", "specific": "S", "main": "M"}
 
 
 def column_title(name: str) -> str:
@@ -109,6 +108,8 @@ class StudySettings:
     coverage: float = 0.5
     task: str = "drivable area"
     prompts: list[str] = field(default_factory=lambda: list(COLUMNS))
+    prompt_set: str = "paper"
+    terrain: list[str] | None = None
 
     def check(self, given: Collection[str] = ()) -> None:
         """Raises for a bad setting; the specs in `given` come as reasoner objects."""
@@ -127,6 +128,8 @@ class StudySettings:
         unknown = [p for p in self.prompts if p not in PROMPTS]
         if unknown or not self.prompts:
             raise ValueError(f"prompts: expected names among {list(COLUMNS)}, got {unknown}")
+        for p in self.prompts:
+            build_prompt(prompt_spec(p), [1], None, self.task, self.terrain, self.prompt_set)
 
 
 @dataclass(frozen=True)
@@ -189,7 +192,16 @@ def run_combination(
     scores, ious, seconds, ids, failures = [], [], [], [], []
     for _ in range(s.repeats):
         t = time.perf_counter()
-        a = ask(reasoner, image, seg, prompt, task=s.task, labels=truth)
+        a = ask(
+            reasoner,
+            image,
+            seg,
+            prompt,
+            task=s.task,
+            labels=truth,
+            terrain=s.terrain,
+            prompt_set=s.prompt_set,
+        )
         seconds.append(time.perf_counter() - t)
         scores.append(score(a.ids, seg.regions, truth, s.majority, s.coverage))
         ious.append(iou(a.mask, truth))
@@ -335,8 +347,9 @@ def markdown(report: StudyReport) -> str:
             "",
             f"Root `{s.root}`{drivable}; segmenter `{s.segmenter}`; {s.repeats} repeats per "
             f"image; a mask is drivable above {s.majority:g} drivable, enough space is "
-            f"{s.coverage:g} of the drivable ground truth. Columns: format (anno[tated], "
-            f"coll[age]), SNP / MNP, design ({key}); cells: total score / images.",
+            f"{s.coverage:g} of the drivable ground truth; the {s.prompt_set} prompt set. "
+            f"Columns: format (anno[tated], coll[age]), MNP / SNP, design ({key}); cells: total "
+            "score / images.",
             "",
             markdown_table(*score_table(report)),
             "",

@@ -39,7 +39,7 @@ from offroad.files import write_atomic, write_csv, write_json
 from offroad.files import write_mask as save_mask
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import Segmenter, make_segmenter, parse_spec
-from offroad.vlm import ask, make_reasoner, prompt_spec
+from offroad.vlm import ask, build_prompt, make_reasoner, prompt_spec
 
 
 @dataclass(frozen=True)
@@ -54,9 +54,11 @@ class SegSettings:
     prompt: str = "specific-mnp-collage"
     task: str = "drivable area"
     best_of: int = 1
+    prompt_set: str = "paper"
+    terrain: list[str] | None = None
 
     def check(self) -> None:
-        prompt_spec(self.prompt)
+        build_prompt(prompt_spec(self.prompt), [1], None, self.task, self.terrain, self.prompt_set)
         if not isinstance(self.best_of, int) or self.best_of < 1:
             raise ValueError(f"best_of: expected a whole number >= 1, got {self.best_of!r}")
         parse_spec(self.segmenter)
@@ -136,7 +138,14 @@ def run_image(task: Task, segmenters: Segmenters) -> Row | Skipped:
     for _ in range(s.best_of):
         t = time.perf_counter()
         answer = ask(
-            reasoner, frame.image, segmentation, s.prompt, task=s.task, labels=frame.drivable
+            reasoner,
+            frame.image,
+            segmentation,
+            s.prompt,
+            task=s.task,
+            labels=frame.drivable,
+            terrain=s.terrain,
+            prompt_set=s.prompt_set,
         )
         reason_s = time.perf_counter() - t
         counts = confusion(answer.mask, frame.drivable)
@@ -332,7 +341,7 @@ def markdown(report: Report, per_image_max: int = 50) -> str:
         f"# eval seg: {s.dataset} ({m.label})",
         "",
         f"Root `{s.root}`{drivable}; segmenter `{s.segmenter}`, reasoner `{s.reasoner}`, "
-        f"prompt `{s.prompt}`, task '{s.task}'.",
+        f"prompt `{s.prompt}` ({s.prompt_set} set), task '{s.task}'.",
         "",
         markdown_table(SUMMARY_HEADER, [summary_cells(m)]),
     ]
