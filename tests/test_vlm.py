@@ -216,6 +216,26 @@ def test_the_oracle_answers_from_the_labels() -> None:
         OracleReasoner().choose(Query(q.image, q.shown, q.regions, "x"))
 
 
+def test_the_oracle_snp_names_the_drivable_mask_with_most_room() -> None:
+    """SNP: of the drivable masks, the one with the most drivable pixels, not the purest: a
+    small wholly drivable mask loses to a large one 90 % drivable."""
+    h, w = 60, 100
+    masks = np.zeros((3, h, w), bool)
+    masks[0, :, :10] = True  # 600 px, all drivable
+    masks[1, :, 10:60] = True  # 3000 px, 2700 drivable
+    masks[2, :, 60:] = True  # not drivable
+    truth = np.zeros((h, w), bool)
+    truth[:, :55] = True
+    truth[:6, 10:55] = False
+    regions = postprocess(masks, tau_iou=0.5, tau_area=0, first_id=1)
+    image = np.zeros((h, w, 3), np.uint8)
+    q = Query(image, image, regions, "which?", True, labels=truth)
+    big = int(regions.ids[int(np.argmax([m[:, 30].all() for m in regions.masks]))])
+    assert OracleReasoner().choose(q).ids == [big]
+    mnp = OracleReasoner().choose(Query(image, image, regions, "which?", False, labels=truth))
+    assert len(mnp.ids) == 2 and big in mnp.ids
+
+
 def test_the_oracle_error_model_is_seeded() -> None:
     q, _ = scene_query()
     runs = [[OracleReasoner(0.5, seed=s).choose(q).ids for _ in range(5)] for s in (1, 1, 2)]

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import typer
 
-from offroad.cli import bag, bench, demo, evaluation, label, segment, sim
+from offroad.cli import bag, bench, demo, evaluation, label, paper, segment, sim
 from offroad.cli.common import HelpGroup
 
 app = typer.Typer(
@@ -25,6 +25,7 @@ app.command()(demo.example)
 app.command()(segment.segment)
 app.command(context_settings=bag.ROS_CONTEXT)(bag.ros)
 app.command()(label.label)
+app.command()(paper.paper)
 app.add_typer(bench.app, name="bench")
 app.add_typer(evaluation.app, name="eval")
 app.add_typer(bag.app, name="bag")

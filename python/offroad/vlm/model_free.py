@@ -29,7 +29,8 @@ class OracleReasoner:
     """Answers from the query's ground-truth `labels`: a mask is drivable when more than
     `majority` of it is. `error` > 0 stands in for a fallible VLM: each chosen mask is dropped,
     and each other mask added, with that probability (seeded by `seed`; the same queries in the
-    same order give the same answers). SNP keeps the mask with the largest drivable share."""
+    same order give the same answers). SNP keeps the drivable mask with the most drivable pixels
+    (the one that gives the planner the most room, as a person asked for one mask would)."""
 
     def __init__(self, error: float = 0.0, seed: int = 0, majority: float = 0.5):
         for arg, v in (("error", error), ("majority", majority)):
@@ -44,16 +45,18 @@ class OracleReasoner:
         if query.labels is None:
             raise ValueError("query: the oracle needs the ground-truth labels (query.labels)")
         r = query.regions
+        inside = [int((m & query.labels).sum()) for m in r.masks]
         share = [
-            (float((m & query.labels).sum() / max(1, m.sum())), int(i))
-            for i, m in zip(r.ids, r.masks, strict=True)
+            (inside[k] / max(1, int(m.sum())), int(i))
+            for k, (i, m) in enumerate(zip(r.ids, r.masks, strict=True))
         ]
-        if query.single:
-            share.sort(reverse=True)
         chosen = [i for s, i in share if s > self.majority]
         if self.error > 0:
             flips = self.rng.random(len(share)) < self.error
             chosen = [i for (s, i), f in zip(share, flips, strict=True) if (i in chosen) != bool(f)]
+        if query.single:
+            room = dict(zip((int(i) for i in r.ids), inside, strict=True))
+            chosen.sort(key=lambda i: -room[i])
         raw = ", ".join(str(i) for i in chosen)
         return _answer(query, chosen, self.name, started, raw)
 
