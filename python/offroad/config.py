@@ -59,6 +59,14 @@ class PerceptionConfig:
     tau_area: float = 10_000  # pixels on a 1280 x 720 frame, scaled with the image's area
     first_id: int = 1  # the number drawn on the first mask
     tracker_reset: int = 20  # frames between clearings of the tracker's memory
+    # The coarse level (`offroad.perception.coarse`): unions of adjacent masks that belong
+    # together, numbered after the fine masks, so that one number can name a whole region.
+    coarse: bool = True  # False: the fine masks only, exactly as without the coarse level
+    max_masks: int = 25  # numbered masks a frame, fine and coarse together: caps the coarse ones
+    coarse_max: int = 12  # coarse masks a frame, at most (fewer where the fine ones leave less)
+    coarse_width: int = 160  # pixels: the copy the coarse level measures colour and texture on
+    coarse_lightness: float = 0.7  # weight of Lab's L against its colour axes there
+    coarse_flatness: float = 100.0  # weight of the point cloud's flatness (0..1) where given
 
 
 @dataclass(frozen=True)

@@ -22,8 +22,9 @@ def palette(k: int) -> np.ndarray:
 
 
 def annotate(image: np.ndarray, regions: Regions, alpha: float = 0.45) -> np.ndarray:
-    """The image (RGB) with every mask tinted (opacity `alpha`), outlined, and numbered at its
-    anchor in white with a black outline, the font scaled with the image (legible at any size)."""
+    """The image (RGB) with every fine mask tinted (opacity `alpha`) and outlined, every coarse
+    mask (`Regions.coarse`) outlined thicker, and each numbered at its anchor in white with a
+    black outline, the font scaled with the image (legible at any size)."""
     image = check_image(image)
     if regions.masks.shape[1:] != image.shape[:2]:
         raise ValueError(
@@ -32,9 +33,13 @@ def annotate(image: np.ndarray, regions: Regions, alpha: float = 0.45) -> np.nda
     if not (0.0 <= alpha <= 1.0):
         raise ValueError(f"alpha: expected an opacity in [0, 1], got {alpha!r}")
     # One colour index per pixel (the later mask wins where masks overlap), then one blend.
+    # Coarse masks (unions of fine ones) are not tinted: their parts' colours stay visible, and
+    # each coarse mask is outlined, thicker, in its own colour instead.
+    coarse = regions.coarse
     index = np.zeros(image.shape[:2], np.int32)
     for k, m in enumerate(regions.masks):
-        index[m] = k + 1
+        if not coarse[k]:
+            index[m] = k + 1
     colours = palette(len(regions))
     lut = np.concatenate([np.zeros((1, 3), np.uint8), colours])
     a = round(alpha * 256)
@@ -42,11 +47,21 @@ def annotate(image: np.ndarray, regions: Regions, alpha: float = 0.45) -> np.nda
     out = np.where(index[..., None] > 0, tinted.astype(np.uint8), image)
     h, w = image.shape[:2]
     thick = max(1, round(min(h, w) / 360))
-    for m, c in zip(regions.masks, colours, strict=True):
-        contours, _ = cv2.findContours(
-            m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
-        )
-        cv2.drawContours(out, contours, -1, tuple(int(v) for v in c), thick, cv2.LINE_AA)
+    # A coarse outline is traced on a copy at most 320 pixels wide (its parts' outlines, drawn
+    # at full size, show the fine detail), then scaled back.
+    step = max(1, -(-w // 320))
+    for m, c, big in zip(regions.masks, colours, coarse, strict=True):
+        colour = tuple(int(v) for v in c)
+        if not big:
+            contours, _ = cv2.findContours(
+                m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+            )
+            cv2.drawContours(out, contours, -1, colour, thick, cv2.LINE_AA)
+            continue
+        small = np.ascontiguousarray(m[step // 2 :: step, step // 2 :: step]).astype(np.uint8)
+        contours, _ = cv2.findContours(small, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        scaled = [(ct * step + step // 2).astype(np.int32) for ct in contours]
+        cv2.drawContours(out, scaled, -1, colour, 2 * thick, cv2.LINE_AA)
     scale = max(0.4, min(h, w) / 600)
     font = cv2.FONT_HERSHEY_SIMPLEX
     for i, (x, y) in zip(regions.ids, regions.anchors, strict=True):

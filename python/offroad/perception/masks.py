@@ -40,14 +40,34 @@ def scaled_area_threshold(
 class Regions:
     """Numbered masks of one image: `masks` (K, H, W) bool, `ids` (K,) the number drawn on
     each (consecutive from the first id), `anchors` (K, 2) int pixel (x, y) where it is drawn
-    (the centre of mass, or the mask pixel nearest to it when the centre is outside)."""
+    (the centre of mass, or the mask pixel nearest to it when the centre is outside).
+
+    `parts`, where the masks come at two levels (`offroad.perception.coarse`), gives for each
+    mask the ids of the fine masks it is the union of: `(id,)` for a fine mask, two or more
+    ids for a coarse one (which then overlaps its parts). None: every mask is fine."""
 
     masks: np.ndarray
     ids: np.ndarray
     anchors: np.ndarray
+    parts: tuple[tuple[int, ...], ...] | None = None
 
     def __len__(self) -> int:
         return len(self.ids)
+
+    @property
+    def coarse(self) -> np.ndarray:
+        """(K,) bool: which masks are coarse (unions of two or more fine masks)."""
+        if self.parts is None:
+            return np.zeros(len(self.ids), bool)
+        return np.array([len(p) > 1 for p in self.parts], bool)
+
+    @property
+    def fine(self) -> Regions:
+        """The fine level alone: these regions without their coarse masks."""
+        if self.parts is None:
+            return self
+        keep = ~self.coarse
+        return Regions(self.masks[keep], self.ids[keep], self.anchors[keep])
 
     def union(self, ids: object) -> np.ndarray:
         """(H, W) bool: the union of the masks numbered `ids`; a ValueError for an id that is

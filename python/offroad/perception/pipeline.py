@@ -14,6 +14,7 @@ import numpy as np
 
 from offroad.config import PerceptionConfig
 from offroad.files import encode_rgb, write_atomic
+from offroad.perception.coarse import add_coarse
 from offroad.perception.draw import annotate, collage
 from offroad.perception.masks import (
     Regions,
@@ -73,12 +74,17 @@ def segment_frame(
     config: PerceptionConfig | None = None,
     *,
     draw: bool = True,
+    cloud: np.ndarray | None = None,
 ) -> Segmentation:
     """Runs `segmenter` on `image` with the prompt grid of `config`, then the paper's merging,
     area filter and numbering, and draws the overlay and the collage (with `draw=False`, only
     when they are first read: the closed loop needs them only for the ticks that ask the
     reasoner). A segmenter that offers `partition(image, points)` (segments of one label image)
-    takes the fast exact path."""
+    takes the fast exact path, and its masks (disjoint) get the coarse level
+    (`offroad.perception.coarse.add_coarse`, with `config.coarse`): unions of adjacent masks that
+    belong together, numbered after them; `cloud` ((H, W, 3), the pixel-aligned point cloud,
+    NaN where none) adds the ground's flatness to what it compares. Other segmenters' masks
+    (SAM2's) overlap already and are left as they are."""
     cfg = config or PerceptionConfig()
     image = check_image(image)
     h, w = image.shape[:2]
@@ -93,12 +99,18 @@ def segment_frame(
         times["segment"] = time.perf_counter() - t
         t = time.perf_counter()
         regions = postprocess_partition(labels, under, tau_area, cfg.first_id)
+        if cfg.coarse:
+            times["postprocess"] = time.perf_counter() - t
+            t = time.perf_counter()
+            regions = add_coarse(regions, image, cfg, cloud)
+            times["coarse"] = time.perf_counter() - t
+            t = time.perf_counter()
     else:
         masks = segmenter.segment(image, points)
         times["segment"] = time.perf_counter() - t
         t = time.perf_counter()
         regions = postprocess(masks, cfg.tau_iou, tau_area, cfg.first_id)
-    times["postprocess"] = time.perf_counter() - t
+    times["postprocess"] = times.get("postprocess", 0.0) + time.perf_counter() - t
     result = Segmentation(regions, image, points, times, labels)
     if draw:
         result.collage  # noqa: B018 (drawn now, and timed)
