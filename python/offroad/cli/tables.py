@@ -133,13 +133,15 @@ def answer_lines(answer: Answer, reasoner: str, drivable: Path, overlay: Path) -
 
 
 def bounds(segmenter: str, root: Path, rows: Mapping[str, list[Bounds]]) -> Table:
-    """The segmentation's upper bounds per dataset (`offroad.eval.segmentation.evaluate`)."""
+    """The segmentation's upper bounds per dataset (`offroad.eval.segmentation.evaluate`): one
+    row per level where the masks come at two (the fine masks alone, then fine and coarse)."""
     from offroad.eval import segmentation as ev
 
     # Titles naming a user's folder are plain text: a '[' in a path is not rich markup.
     t = Table(title=Text(f"segmentation upper bounds ({segmenter}, {root})"))
     for col in (
         "dataset",
+        "level",
         "frames",
         "single mask",
         "best 3",
@@ -147,18 +149,24 @@ def bounds(segmenter: str, root: Path, rows: Mapping[str, list[Bounds]]) -> Tabl
         "masks / frame",
         "max masks",
     ):
-        t.add_column(col, justify="left" if col == "dataset" else "right")
+        t.add_column(col, justify="left" if col in ("dataset", "level") else "right")
     for name, frames in rows.items():
-        m = ev.mean(frames)
-        t.add_row(
-            name,
-            str(len(frames)),
-            f"{m.single:.3f}",
-            f"{m.best3:.3f}",
-            f"{m.any_union:.3f}",
-            f"{sum(r.masks for r in frames) / max(1, len(frames)):.1f}",
-            str(max((r.masks for r in frames), default=0)),
-        )
+        levels: list[tuple[str, list[Bounds]]] = [("all", frames)]
+        fine = [r.fine for r in frames if r.fine is not None]
+        if frames and len(fine) == len(frames):
+            levels = [("fine", fine), ("fine+coarse", frames)]
+        for n, (level, got) in enumerate(levels):
+            m = ev.mean(got)
+            t.add_row(
+                name if n == 0 else "",
+                level,
+                str(len(got)),
+                f"{m.single:.3f}",
+                f"{m.best3:.3f}",
+                f"{m.any_union:.3f}",
+                f"{sum(r.masks for r in got) / max(1, len(got)):.1f}",
+                str(max((r.masks for r in got), default=0)),
+            )
     return t
 
 

@@ -87,6 +87,50 @@ class Overlaps:
         return float(inside / union) if union > 0 else 1.0
 
 
+@dataclass(frozen=True)
+class Atoms:
+    """Masks (K, H, W) against a drivable truth (H, W), by atom: the pixels that lie in the
+    same masks (the same membership code) form one atom. `table` (U, K) bool says which masks
+    hold atom u, `area` (U,) and `inside` (U,) its pixels and drivable pixels, `truth` the
+    truth's drivable pixels. The IoU of any union of masks follows from these sums alone, for
+    masks that overlap too (a coarse mask and its parts)."""
+
+    table: np.ndarray
+    area: np.ndarray
+    inside: np.ndarray
+    truth: float
+
+    @classmethod
+    def of(cls, masks: np.ndarray, drivable: np.ndarray) -> Atoms:
+        k = len(masks)
+        flat = masks.reshape(k, -1)
+        words = -(-k // 64) if k else 1
+        codes = np.zeros((words, flat.shape[1]), np.uint64)
+        for j in range(k):
+            codes[j // 64] |= flat[j].astype(np.uint64) << np.uint64(j % 64)
+        if words == 1:  # one integer a pixel: the fast 1-D unique
+            uniq1, inverse = np.unique(codes[0], return_inverse=True)
+            uniq = uniq1[:, None]
+        else:
+            uniq, inverse = np.unique(codes.T, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        u = len(uniq)
+        bits = (uniq[:, np.arange(k) // 64] >> (np.arange(k) % 64).astype(np.uint64)) & 1
+        return cls(
+            bits.astype(bool).reshape(u, k),
+            np.bincount(inverse, minlength=u).astype(np.float64),
+            np.bincount(inverse, drivable.ravel(), u).astype(np.float64),
+            float(drivable.sum()),
+        )
+
+    def iou(self, rows: list[int]) -> float:
+        """The IoU of the union of the masks `rows` with the truth."""
+        hit = self.table[:, rows].any(1) if rows else np.zeros(len(self.area), bool)
+        inside, area = float(self.inside[hit].sum()), float(self.area[hit].sum())
+        union = area + self.truth - inside
+        return inside / union if union > 0 else 1.0
+
+
 def best_single(masks: np.ndarray, drivable: np.ndarray) -> tuple[int, float]:
     """The row of `masks` (K >= 1, H, W) bool with the best IoU with `drivable`, and that IoU
     (the first such row on a tie)."""
@@ -96,17 +140,25 @@ def best_single(masks: np.ndarray, drivable: np.ndarray) -> tuple[int, float]:
     return row, ious[row]
 
 
-def best_union(masks: np.ndarray, drivable: np.ndarray) -> tuple[list[int], float]:
+def best_union(
+    masks: np.ndarray, drivable: np.ndarray, disjoint: list[int] | None = None
+) -> tuple[list[int], float]:
     """The rows of `masks` (K, H, W) bool whose union has the best IoU with `drivable` (H, W),
     and that IoU. Exact for masks that do not overlap (the classical segmenter's): the best
     union is a prefix of the masks sorted by overlap / outside-area, the optimum of a ratio of
-    sums. For overlapping masks (SAM2's) it is greedy, and at least the best single mask."""
+    sums. For overlapping masks (SAM2's, or a coarse level over its parts) it is greedy, and at
+    least the best single mask and the exact optimum of the rows `disjoint` (a subset of masks
+    known not to overlap: the fine level), when given."""
     k = len(masks)
     if k == 0:
         return [], 0.0 if drivable.any() else 1.0
     o = Overlaps.of(masks, drivable)
     single, single_iou = best_single(masks, drivable)
     best = ([single], single_iou)
+    if disjoint is not None and not o.disjoint and 0 < len(disjoint) < k:
+        rows, exact = best_union(masks[disjoint], drivable)
+        if exact > best[1]:
+            best = (sorted(disjoint[j] for j in rows), exact)
     if o.disjoint:
         order = np.argsort(-(o.inside / np.maximum(o.area - o.inside, 1e-9)), kind="stable")
         ci, ca = np.cumsum(o.inside[order]), np.cumsum(o.area[order])
@@ -115,14 +167,14 @@ def best_union(masks: np.ndarray, drivable: np.ndarray) -> tuple[list[int], floa
         if union_iou > best[1]:
             best = (sorted(int(j) for j in order[: n + 1]), union_iou)
         return best
-    chosen = np.zeros(drivable.shape, bool)
+    atoms = Atoms.of(masks, drivable)
     picked: list[int] = []
     score, left = 0.0, set(range(k))
     while left:
-        s, j = max((iou(chosen | masks[j], drivable), j) for j in left)
+        s, j = max((atoms.iou(picked + [j]), j) for j in left)
         if s <= score:
             break
-        score, chosen = s, chosen | masks[j]
+        score = s
         picked.append(j)
         left.remove(j)
     return (sorted(picked), score) if score > best[1] else best
@@ -143,7 +195,8 @@ class BestUnionReasoner:
         if query.single and len(r):
             rows = [best_single(r.masks, query.labels)[0]]
         else:
-            rows, _ = best_union(r.masks, query.labels)
+            fine = None if r.parts is None else np.flatnonzero(~r.coarse).tolist()
+            rows, _ = best_union(r.masks, query.labels, fine)
         chosen = [int(r.ids[j]) for j in rows]
         return _answer(query, chosen, self.name, started, ", ".join(map(str, chosen)))
 
