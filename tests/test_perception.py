@@ -573,10 +573,11 @@ def largest_bottom_region(seg):
 
 
 def region_under(seg, fx: float, fy: float):
-    """A stand-in reasoner: the numbered region under the point (fx * W, fy * H)."""
+    """A stand-in reasoner: the numbered (fine) region under the point (fx * W, fy * H); the
+    coarse masks over it would widen it to a whole area."""
 
     def ask(image: np.ndarray) -> np.ndarray:
-        r = segment_frame(seg, image).regions
+        r = segment_frame(seg, image).regions.fine
         h, w = image.shape[:2]
         x, y = int(fx * (w - 1)), int(fy * (h - 1))
         return r.union([int(i) for i, m in zip(r.ids, r.masks, strict=True) if m[y, x]])

@@ -23,7 +23,7 @@ import numpy as np
 
 from offroad.config import PerceptionConfig
 from offroad.eval.datasets import LABELLED, Frame, open_dataset
-from offroad.perception.masks import Regions
+from offroad.perception.masks import Regions, iou  # noqa: F401 (callers use ev.iou)
 from offroad.perception.pipeline import segment_frame
 from offroad.perception.segmenters import Segmenter
 from offroad.vlm.model_free import Atoms, Overlaps, best_single, best_union

@@ -145,9 +145,7 @@ def _tree(graph: _Graph, k: int) -> list[frozenset[int]]:
             old[0] += c
             old[1] += n
         edges = merged
-        dist = {
-            pair: (distance(*pair) if node in pair else dist[pair]) for pair in edges
-        }
+        dist = {pair: (distance(*pair) if node in pair else dist[pair]) for pair in edges}
         out.append(members[node])
         node += 1
     return out
@@ -171,13 +169,16 @@ def coarse_groups(
     image: np.ndarray,
     masks: np.ndarray,
     cap: int,
-    width: int,
-    lightness: float,
-    flatness: float,
-    points: np.ndarray | None,
-) -> tuple[list[tuple[int, ...]], np.ndarray | None]:
-    """`coarse_groups`, and the index image of the small copy it measured (each pixel's mask
-    row, -1 for none; None where it measured nothing)."""
+    *,
+    width: int = 160,
+    lightness: float = 0.7,
+    flatness: float = 100.0,
+    points: np.ndarray | None = None,
+) -> list[tuple[int, ...]]:
+    """At most `cap` groups (sorted row indices into `masks`, 2 or more each, none all of them)
+    of the disjoint fine `masks` (K, H, W) bool on `image` (H, W, 3) uint8 RGB that belong
+    together (see the module's text); `points` (H, W, 3), the pixel-aligned point cloud (NaN
+    where none), adds flatness to what is compared."""
     return _groups(image, masks, cap, width, lightness, flatness, points)[0]
 
 

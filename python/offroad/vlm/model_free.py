@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from offroad.perception.masks import iou
+from offroad.perception.masks import Regions
 from offroad.vlm.parse import judge
 from offroad.vlm.types import Answer, Query
 
@@ -29,7 +29,8 @@ class OracleReasoner:
     """Answers from the query's ground-truth `labels`: a mask is drivable when more than
     `majority` of it is. `error` > 0 stands in for a fallible VLM: each chosen mask is dropped,
     and each other mask added, with that probability (seeded by `seed`; the same queries in the
-    same order give the same answers). SNP keeps the mask with the largest drivable share."""
+    same order give the same answers). SNP keeps the mask with the largest drivable share; MNP
+    names a coarse mask only with all its parts (`whole_only`)."""
 
     def __init__(self, error: float = 0.0, seed: int = 0, majority: float = 0.5):
         for arg, v in (("error", error), ("majority", majority)):
@@ -54,8 +55,21 @@ class OracleReasoner:
         if self.error > 0:
             flips = self.rng.random(len(share)) < self.error
             chosen = [i for (s, i), f in zip(share, flips, strict=True) if (i in chosen) != bool(f)]
+        if not query.single:
+            chosen = whole_only(r, chosen)
         raw = ", ".join(str(i) for i in chosen)
         return _answer(query, chosen, self.name, started, raw)
+
+
+def whole_only(regions: Regions, chosen: list[int]) -> list[int]:
+    """`chosen` without the coarse masks some part of which is not chosen: a multi-number
+    answer then names a coarse mask only where naming it adds nothing its chosen parts do not
+    cover, so the coarse level never widens the answer beyond what the fine masks say."""
+    if regions.parts is None:
+        return chosen
+    named = set(chosen)
+    parts = {int(i): p for i, p in zip(regions.ids, regions.parts, strict=True)}
+    return [i for i in chosen if len(parts[i]) < 2 or named.issuperset(parts[i])]
 
 
 @dataclass(frozen=True)
@@ -203,7 +217,8 @@ class BestUnionReasoner:
 
 class HeuristicReasoner:
     """A model-free baseline, named as one: scores each mask by cues a person would use and
-    takes those scoring above `threshold` (SNP: the best).
+    takes those scoring above `threshold` (SNP: the best; MNP: a coarse mask only with all its
+    parts, `whole_only`).
 
     - Position: drivable ground touches the lower part of the image and lies below the
       horizon band (the mask's mean row in the lower 60 %; masks touching the bottom edge score
@@ -269,6 +284,8 @@ class HeuristicReasoner:
         scores = self.scores(query)
         ranked = sorted(scores, key=lambda i: -scores[i])
         chosen = [i for i in ranked if scores[i] > self.threshold]
+        if not query.single:
+            chosen = whole_only(query.regions, chosen)
         if query.single and not chosen and ranked:
             chosen = ranked[:1]
         raw = ", ".join(f"{i}:{scores[i]:.2f}" for i in ranked)
