@@ -639,3 +639,55 @@ def test_cli_eval_bounds_names_a_bad_sample_in_one_line(tmp_path: Path) -> None:
     assert bad.exit_code == 2, bad.output
     lines = bad.output.strip().splitlines()
     assert len(lines) == 1 and "a.png is truncated" in lines[0]
+
+
+def two_level_regions() -> tuple[Regions, np.ndarray]:
+    """Three vertical bands (fine masks 1, 2, 3) and a coarse mask 4 = 1 + 2; bands 1 and 2
+    are the drivable ground truth."""
+    h, w = 30, 60
+    masks = np.zeros((4, h, w), bool)
+    for k in range(3):
+        masks[k, :, 20 * k : 20 * (k + 1)] = True
+    masks[3] = masks[0] | masks[1]
+    parts = ((1,), (2,), (3,), (1, 2))
+    regions = Regions(
+        masks, np.arange(1, 5), np.array([[10, 15], [30, 15], [50, 15], [20, 15]]), parts
+    )
+    return regions, masks[3].copy()
+
+
+def test_the_score_judges_two_levels_on_the_fine_masks() -> None:
+    """A coarse mask named stands for its parts: naming it is naming all drivable masks (1),
+    naming it with the rest is naming every mask (0), a part and a wrong mask is 0.5."""
+    regions, truth = two_level_regions()
+    got = {
+        tuple(ids): study.score(ids, regions, truth, 0.5, 0.5)
+        for ids in ([4], [1, 2], [4, 1], [4, 3], [1, 2, 3], [3], [1, 3], [1])
+    }
+    assert got == {
+        (4,): 1.0,
+        (1, 2): 1.0,
+        (4, 1): 1.0,
+        (4, 3): 0.0,  # every fine mask, through the coarse one
+        (1, 2, 3): 0.0,
+        (3,): 0.0,
+        (1, 3): 0.5,  # half the drivable ground is enough space, and a wrong mask
+        (1,): 1.0,
+    }
+    # The same rule without parts: the fine masks alone.
+    fine = regions.fine
+    assert study.score([1, 2, 3], fine, truth, 0.5, 0.5) == 0.0
+    assert study.score([1, 2], fine, truth, 0.5, 0.5) == 1.0
+
+
+def test_every_mask_is_judged_on_the_fine_level() -> None:
+    from offroad.vlm.parse import FAILURE_ALL, judge, names_every_mask
+
+    regions, _ = two_level_regions()
+    ids, parts = [1, 2, 3, 4], regions.parts
+    assert names_every_mask([4, 3], ids, parts) and names_every_mask([1, 2, 3], ids, parts)
+    assert not names_every_mask([4], ids, parts) and not names_every_mask([1, 2], ids, parts)
+    assert not names_every_mask([1, 2, 3], ids)  # without parts: 4 is not named
+    assert judge([4, 3], ids, False, parts) == FAILURE_ALL
+    assert judge([4, 3], ids, True, parts) is None  # SNP: never "every mask"
+    assert judge([4], ids, False, parts) is None

@@ -13,7 +13,9 @@ every answer is scored by the paper's rule (`score`):
   too little drivable space.
 
 A mask counts as drivable when more than `majority` of its pixels are drivable in the ground
-truth. Defaults: `majority` 0.5, `coverage` 0.5. An image with no drivable mask scores 1 for an
+truth. Where the masks come at two levels (fine masks and coarse unions of them), "all drivable
+masks" and "every mask" are judged on the fine level: a coarse mask named stands for its
+parts. Defaults: `majority` 0.5, `coverage` 0.5. An image with no drivable mask scores 1 for an
 empty answer and 0 for any other.
 
 An image's score for a (model, combination) is the mean over its repeats; the table gives the
@@ -44,6 +46,7 @@ from offroad.perception.masks import Regions, iou
 from offroad.perception.pipeline import Segmentation, segment_frame
 from offroad.perception.segmenters import parse_spec
 from offroad.vlm import Reasoner, ask, make_reasoner
+from offroad.vlm.parse import names_every_mask
 from offroad.vlm.prompts import PROMPTS, STUDY_DESIGNS, build_prompt, prompt_spec
 
 # The paper's column order: format, then output constraint (MNP first), then linguistic design.
@@ -76,14 +79,19 @@ def score(
     ground truth `truth`, with the thresholds `majority` and `coverage` (see the module's text;
     `StudySettings` holds the study's)."""
     named = {int(i) for i in ids}
-    all_ids = {int(i) for i in regions.ids}
     drivable = drivable_masks(regions, truth, majority)
     if not drivable:
         return 1.0 if not named else 0.0
     good, bad = named & drivable, named - drivable
-    if not good or (named >= all_ids and bad):
+    if not good or (bad and names_every_mask(named, regions.ids, regions.parts)):
         return 0.0
-    if good >= drivable:
+    if regions.parts is None:
+        whole = good >= drivable
+    else:  # every drivable fine mask named, by itself or through a coarse mask holding it
+        parts = dict(zip((int(i) for i in regions.ids), regions.parts, strict=True))
+        fine = {i for i in drivable if len(parts[i]) == 1}
+        whole = fine <= {int(p) for i in good for p in parts[i]}
+    if whole:
         enough = True
     else:
         rows = [j for j, i in enumerate(regions.ids) if int(i) in good]

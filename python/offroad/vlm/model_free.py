@@ -18,7 +18,7 @@ from offroad.vlm.types import Answer, Query
 def _answer(query: Query, ids: list[int], model: str, started: float, raw: str) -> Answer:
     if query.single:
         ids = ids[:1]
-    failure = judge(ids, query.ids, query.single)
+    failure = judge(ids, query.ids, query.single, query.regions.parts)
     latency = time.perf_counter() - started
     return Answer(
         ids, query.regions.union(ids), raw=raw, model=model, latency=latency, failure=failure

@@ -558,7 +558,7 @@ class OpenAIReasoner:
             refusal = getattr(message, "refusal", None)
             failure = f"refused: {refusal}" if refusal else "malformed response: no content"
             return self._answer(query, failure=self._scrub(str(failure))[:500], **record)
-        parsed = parse_answer(content, query.ids, query.single)
+        parsed = parse_answer(content, query.ids, query.single, query.regions.parts)
         return self._answer(
             query,
             ids=parsed.ids,

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 
 WORDS = {
@@ -115,19 +115,46 @@ def _text_numbers(text: str) -> list[int]:
     return out
 
 
-def judge(ids: list[int], drawn: Iterable[int], single: bool) -> str | None:
+def names_every_mask(
+    ids: Iterable[int],
+    drawn: Iterable[int],
+    parts: Sequence[Sequence[int]] | None = None,
+) -> bool:
+    """Whether naming `ids` names every one of several masks `drawn`: every id, or, where the
+    masks come at two levels (`parts`: for each drawn id the fine ids it is the union of), every
+    fine mask, some named by themselves, some through a coarse mask that holds them."""
+    valid = [int(i) for i in drawn]
+    named = {int(i) for i in ids}
+    if parts is None:
+        return len(set(valid)) > 1 and named >= set(valid)
+    fine = {int(p) for ps in parts for p in ps}
+    covered = {int(p) for i, ps in zip(valid, parts, strict=True) if i in named for p in ps}
+    return len(fine) > 1 and covered >= fine
+
+
+def judge(
+    ids: list[int],
+    drawn: Iterable[int],
+    single: bool,
+    parts: Sequence[Sequence[int]] | None = None,
+) -> str | None:
     """Why an answer naming the valid `ids` among `drawn` does not count, or None: naming none
-    is "no drivable area"; naming every one of several masks (MNP) is "named every mask"."""
-    valid = set(drawn)
+    is "no drivable area"; naming every one of several masks (MNP; with `parts`, every fine
+    mask, see `names_every_mask`) is "named every mask"."""
     if not ids:
         return FAILURE_NONE
-    if not single and len(valid) > 1 and set(ids) == valid:
+    if not single and names_every_mask(ids, drawn, parts):
         return FAILURE_ALL
     return None
 
 
-def parse_answer(reply: str, drawn: Iterable[int], single: bool = False) -> ParsedAnswer:
-    """The ids `reply` names among `drawn` (see the module doc)."""
+def parse_answer(
+    reply: str,
+    drawn: Iterable[int],
+    single: bool = False,
+    parts: Sequence[Sequence[int]] | None = None,
+) -> ParsedAnswer:
+    """The ids `reply` names among `drawn` (see the module doc); `parts` as `judge` takes it."""
     if not isinstance(reply, str):
         raise TypeError(f"reply: expected the reply's text, got {type(reply).__name__}")
     valid = [int(i) for i in drawn]
@@ -149,4 +176,4 @@ def parse_answer(reply: str, drawn: Iterable[int], single: bool = False) -> Pars
             dropped.append(n)
     if single:
         ids = ids[:1]
-    return ParsedAnswer(ids, dropped, judge(ids, valid, single))
+    return ParsedAnswer(ids, dropped, judge(ids, valid, single, parts))

@@ -65,7 +65,7 @@ class SelfConsistent:
             latency=sum(a.latency for a in answers),
             retries=sum(a.retries for a in answers),
             dropped=sorted({d for a in answers for d in a.dropped}),
-            failure=judge(ids, query.ids, query.single),
+            failure=judge(ids, query.ids, query.single, query.regions.parts),
         )
 
 
