@@ -391,3 +391,22 @@ def test_bench_builds_random_weights_from_the_size_and_rejects_bad_arguments():
             bench.build_model("random", "tiny", "cuda")
     with pytest.raises(ValueError, match="methods"):
         bench.run(model, [_image()], methods=["magic"])
+
+
+def test_the_paper_report_times_sam2_per_frame(image_model):
+    """Table 1 of `offroad paper` with SAM2: the generator, per-point and batched prompting,
+    one figure per frame, named with the model, the weights and the device."""
+    from offroad.bench import sam2_segment as bench
+    from offroad.eval import paper
+
+    setup = bench.Setup("tiny", TINY, "random", "cpu", (W, H), 1, "")
+    data: dict = {}
+    rows = paper.sam2_rows(image_model, setup, [_image(), _image(1)], (W, H), data, 2)
+    assert [r[0].split("), ")[1] for r in rows] == [
+        "automatic mask generator",
+        "per point, encoded once",
+        "batched (ours)",
+    ]
+    assert all(r[0].startswith("ours: SAM2 tiny (random weights, cpu") for r in rows)
+    assert all(len(r) == 3 and all(float(c) > 0 for c in r[1:]) for r in rows)
+    assert set(data["sam2"]) == {"amg", "per-point", "batched"}

@@ -258,21 +258,42 @@ def realtime(images: Sequence[np.ndarray], picks: Sequence[int], s: PaperSetting
 def _sam2_rows(
     images: Sequence[np.ndarray], s: PaperSettings, data: dict[str, Any]
 ) -> list[list[str]]:
+    """SAM2's rows of Table 1 where torch and sam2 are installed (on the GPU when torch sees
+    one), else one row saying how to install them."""
     import importlib.util
 
-    width = len(images)
     if importlib.util.find_spec("torch") is None or importlib.util.find_spec("sam2") is None:
-        return [["ours: SAM2", *["not run: pip install 'offroad[sam2]'"] * width]]
+        return [["ours: SAM2", *["not run: pip install 'offroad[sam2]'"] * len(images)]]
+    import torch
+
+    from offroad.bench import sam2_segment as sb
+
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    model, setup = sb.build_model(s.sam2 or "random", device=device)
+    size = sb.CPU_SIZE if device == "cpu" else sb.GPU_SIZE
+    return sam2_rows(model, setup, images, size, data)
+
+
+def sam2_rows(
+    model: Any,
+    setup: Any,
+    images: Sequence[np.ndarray],
+    size: tuple[int, int],
+    data: dict[str, Any],
+    points_per_side: int | None = None,
+) -> list[list[str]]:
+    """Table 1's rows for the SAM2 `model` (`setup` from `offroad.bench.sam2_segment`): its
+    automatic mask generator, point prompting one point a pass and ours batched, seconds per
+    frame on `images` resized to `size` (W, H); the figures also go into `data["sam2"]`."""
     import cv2
 
     from offroad.bench import sam2_segment as sb
 
-    model, setup = sb.build_model(s.sam2 or "random")
-    size = sb.CPU_SIZE if setup.device == "cpu" else sb.GPU_SIZE
     frames = [cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in images]
-    methods = ("amg", "per-point", "batched")
-    rows = sb.run(model, frames, methods=methods)
-    weights = "random weights" if (s.sam2 or "random") == "random" else Path(s.sam2 or "").name
+    rows = sb.run(
+        model, frames, methods=("amg", "per-point", "batched"), points_per_side=points_per_side
+    )
+    weights = "random weights" if setup.weights == "random" else setup.weights
     out = []
     for r in rows:
         data.setdefault("sam2", {})[r.method] = r.seconds
