@@ -103,18 +103,27 @@ class ClassicalSegmenter:
 
     def labels(self, image: np.ndarray) -> np.ndarray:
         """(H, W) int32 segment labels of the whole image (at its own size)."""
-        return self._labels(check_image(image), None)
+        return self._labels(check_image(image), None)[0]
 
     def partition(self, image: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The segment labels (H, W) and the label under each prompt (N,): prompt i's mask is
         `labels == under[i]` (what `segment` returns, without making N full-size masks). Pieces
         of a split segment with no prompt on them merge into a neighbour that has one, so no
         part of a prompted segment is lost to the prompts missing it."""
+        labels, under, _ = self.partition_small(image, points)
+        return labels, under
+
+    def partition_small(
+        self, image: np.ndarray, points: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`partition`, and the small RGB copy it segmented ((h, w, 3) uint8, the image shrunk
+        with INTER_AREA to `work_width` pixels wide), which the coarse level measures on too
+        (`offroad.perception.coarse.add_coarse`) instead of shrinking the image again."""
         image = check_image(image)
         p = check_points(points, image)
         px, py = np.round(p[:, 0]).astype(int), np.round(p[:, 1]).astype(int)
-        labels = self._labels(image, (px, py))
-        return labels, labels[py, px]
+        labels, small = self._labels(image, (px, py))
+        return labels, labels[py, px], small
 
     def segment(self, image: np.ndarray, points: np.ndarray) -> np.ndarray:
         labels, under = self.partition(image, points)
@@ -122,18 +131,26 @@ class ClassicalSegmenter:
 
     # --- the steps ----------------------------------------------------------------------
 
-    def _lab(self, image: np.ndarray, width: int) -> np.ndarray:
+    def _small(self, image: np.ndarray, width: int) -> np.ndarray:
+        """`image` shrunk (INTER_AREA) to at most `width` pixels wide, its aspect kept."""
         h, w = image.shape[:2]
         ww = min(w, width)
         wh = max(1, round(h * ww / w))
-        small = cv2.resize(image, (ww, wh), interpolation=cv2.INTER_AREA)
+        return cv2.resize(image, (ww, wh), interpolation=cv2.INTER_AREA)
+
+    def _lab(self, small: np.ndarray) -> np.ndarray:
+        """The RGB copy `small` in CIE Lab, float64, L weighted by `lightness`."""
         lab = cv2.cvtColor(small, cv2.COLOR_RGB2LAB).astype(np.float64)
         lab[..., 0] *= self.lightness
         return lab
 
-    def _labels(self, image: np.ndarray, prompts: tuple[np.ndarray, np.ndarray] | None):
+    def _labels(
+        self, image: np.ndarray, prompts: tuple[np.ndarray, np.ndarray] | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The full-size labels, and the small RGB copy they were segmented on."""
         h, w = image.shape[:2]
-        lab = self._lab(image, self.work_width)
+        small = self._small(image, self.work_width)
+        lab = self._lab(small)
         wh, ww = lab.shape[:2]
         # The same smoothing felzenszwalb(sigma=...) applies, done once for both levels.
         smooth = ndi.gaussian_filter(lab, sigma=[self.sigma, self.sigma, 0])
@@ -152,8 +169,8 @@ class ClassicalSegmenter:
             )
         seg = seg.astype(np.int32)
         if self.refine_width is not None and self.refine_width > ww and w > ww:
-            seg = refine_boundaries(seg, lab, self._lab(image, self.refine_width))
-        return cv2.resize(seg, (w, h), interpolation=cv2.INTER_NEAREST)
+            seg = refine_boundaries(seg, lab, self._lab(self._small(image, self.refine_width)))
+        return cv2.resize(seg, (w, h), interpolation=cv2.INTER_NEAREST), small
 
 
 def _pairs(seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

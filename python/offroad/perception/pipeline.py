@@ -93,16 +93,21 @@ def segment_frame(
     points = prompt_grid(h, w, cfg.prompts_per_side, cfg.prompt_lo, cfg.prompt_hi)
     tau_area = scaled_area_threshold(h, w, cfg.tau_area)
     partition = getattr(segmenter, "partition", None)
-    labels = None
+    # With the coarse level, the segmenter's own small copy of the image where it offers it.
+    partition_small = getattr(segmenter, "partition_small", None) if cfg.coarse else None
+    labels = small = None
     if partition is not None:
-        labels, under = partition(image, points)
+        if partition_small is not None:
+            labels, under, small = partition_small(image, points)
+        else:
+            labels, under = partition(image, points)
         times["segment"] = time.perf_counter() - t
         t = time.perf_counter()
         regions = postprocess_partition(labels, under, tau_area, cfg.first_id)
         if cfg.coarse:
             times["postprocess"] = time.perf_counter() - t
             t = time.perf_counter()
-            regions = add_coarse(regions, image, cfg, cloud)
+            regions = add_coarse(regions, image, cfg, cloud, labels=labels, small=small)
             times["coarse"] = time.perf_counter() - t
             t = time.perf_counter()
     else:
