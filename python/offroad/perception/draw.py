@@ -47,21 +47,14 @@ def annotate(image: np.ndarray, regions: Regions, alpha: float = 0.45) -> np.nda
     out = np.where(index[..., None] > 0, tinted.astype(np.uint8), image)
     h, w = image.shape[:2]
     thick = max(1, round(min(h, w) / 360))
-    # A coarse outline is traced on a copy at most 320 pixels wide (its parts' outlines, drawn
-    # at full size, show the fine detail), then scaled back.
-    step = max(1, -(-w // 320))
     for m, c, big in zip(regions.masks, colours, coarse, strict=True):
-        colour = tuple(int(v) for v in c)
         if not big:
             contours, _ = cv2.findContours(
                 m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
             )
-            cv2.drawContours(out, contours, -1, colour, thick, cv2.LINE_AA)
-            continue
-        small = np.ascontiguousarray(m[step // 2 :: step, step // 2 :: step]).astype(np.uint8)
-        contours, _ = cv2.findContours(small, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-        scaled = [(ct * step + step // 2).astype(np.int32) for ct in contours]
-        cv2.drawContours(out, scaled, -1, colour, 2 * thick, cv2.LINE_AA)
+            cv2.drawContours(out, contours, -1, tuple(int(v) for v in c), thick, cv2.LINE_AA)
+    if coarse.any():
+        _coarse_outlines(out, regions.masks, np.flatnonzero(coarse), colours, 2 * thick)
     scale = max(0.4, min(h, w) / 600)
     font = cv2.FONT_HERSHEY_SIMPLEX
     for i, (x, y) in zip(regions.ids, regions.anchors, strict=True):
@@ -77,6 +70,45 @@ def annotate(image: np.ndarray, regions: Regions, alpha: float = 0.45) -> np.nda
                     cv2.putText(out, text, at, font, scale, (0, 0, 0), 2 * thick, cv2.LINE_AA)
         cv2.putText(out, text, (ox, oy), font, scale, (255, 255, 255), 2 * thick, cv2.LINE_AA)
     return out
+
+
+def _coarse_outlines(
+    out: np.ndarray, masks: np.ndarray, rows: np.ndarray, colours: np.ndarray, width: int
+) -> None:
+    """Paints onto `out` the outline of each of the `masks` (K, H, W) of `rows` in its colour
+    (`colours` (K, 3); later rows over earlier ones), about `width` pixels wide, inside the
+    mask's edge. The outline is found on a copy at most 320 pixels wide (the parts' outlines,
+    drawn at full size, show the fine detail): the cells of that copy within a few cells of
+    the mask's edge (or the image's), each painted as its block of full-size pixels. No
+    anti-aliasing: a few small array operations per mask and one write of the outline
+    pixels, instead of tracing and drawing thick polylines."""
+    if not len(rows):
+        return
+    h, w = out.shape[:2]
+    step = max(1, -(-w // 320))
+    cells = max(1, round(width / step))  # the outline's width in cells of the copy
+    kernel = np.ones((2 * cells + 1, 2 * cells + 1), np.uint8)
+    at = step // 2
+    which = np.zeros(masks[0, at::step, at::step].shape, np.uint8)  # colour row + 1, 0 none
+    for n in rows.tolist():
+        small = np.ascontiguousarray(masks[n, at::step, at::step]).view(np.uint8)
+        # Eroded with the image's outside counted as outside the mask: the copy's border
+        # cells are edge cells too.
+        inner = cv2.erode(small, kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+        which[small > inner] = n + 1
+    found = cv2.findNonZero(which)  # x, y of each; far faster than np.nonzero here
+    if found is None:
+        return
+    xy = found.reshape(-1, 2).astype(np.int64)
+    xs, ys = xy[:, 0], xy[:, 1]
+    colour = colours[which[ys, xs] - 1]
+    # Each cell's block of full-size pixels, clipped to the image.
+    dy, dx = np.divmod(np.arange(step * step), step)
+    yy = ys[:, None] * step + dy[None]
+    xx = xs[:, None] * step + dx[None]
+    keep = (yy < h) & (xx < w)
+    flat = (yy * w + xx)[keep]
+    out.reshape(-1, 3)[flat] = np.broadcast_to(colour[:, None], (*yy.shape, 3))[keep]
 
 
 def collage(original: np.ndarray, annotated: np.ndarray, gap: int = 8) -> np.ndarray:
