@@ -338,17 +338,20 @@ def _anchors(
 ) -> list[tuple[int, int]]:
     """Where to draw each coarse mask's number (`masks` (n, H, W), the unions of `groups` of
     the fine rows `index` (h, w) holds): the pixel (x, y) of the mask nearest to the point of
-    its small copy farthest from both its border and the numbers already placed (`taken`, the
-    fine ones', then each coarse one's as it is placed), so that the number sits inside the
-    region and not on a part's number."""
+    a grid over its small copy (every other pixel, where the copy is big enough) farthest from
+    both its border and the numbers already placed (`taken`, the fine ones', then each coarse
+    one's as it is placed), so that the number sits inside the region and not on a part's
+    number."""
     h, w = masks.shape[1:]
     sh, sw = index.shape
+    stride = 2 if min(sh, sw) >= 8 else 1
+    grid = index[::stride, ::stride]
     k = int(index.max()) + 1 if index.size else 0
-    gx = (np.arange(sw) + 0.5) * w / sw
-    gy = (np.arange(sh) + 0.5) * h / sh
-    # The squared distance of each small pixel to the nearest number placed (full-size
-    # pixels), kept up to date as numbers are placed.
-    near2 = np.full((sh, sw), np.inf)
+    # Each grid cell's centre (full-size pixels), and the squared distance of each to the
+    # nearest number placed, kept up to date as numbers are placed.
+    gx = (np.arange(grid.shape[1]) * stride + 0.5) * w / sw
+    gy = (np.arange(grid.shape[0]) * stride + 0.5) * h / sh
+    near2 = np.full(grid.shape, np.inf)
 
     def place(x: float, y: float) -> None:
         np.minimum(near2, (gy[:, None] - y) ** 2 + (gx[None, :] - x) ** 2, out=near2)
@@ -359,13 +362,19 @@ def _anchors(
     for mask, g in zip(masks, groups, strict=True):
         lut = np.zeros(max(k, max(g) + 1) + 1, np.uint8)
         lut[np.asarray(g) + 1] = 1
-        small = lut[index + 1]
-        padded = cv2.copyMakeBorder(small, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-        score = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1]
-        if taken or out:
-            score = np.minimum(score, np.sqrt(near2) * sw / w)
-        score = np.where(small > 0, score, -1.0)
-        sy, sx = np.unravel_index(int(np.argmax(score)), score.shape)
+        cells = lut[grid + 1]
+        if cells.any():
+            padded = cv2.copyMakeBorder(cells, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+            # Both distances in pixels of the small copy.
+            score = cv2.distanceTransform(padded, cv2.DIST_L2, 3)[1:-1, 1:-1] * stride
+            if taken or out:
+                score = np.minimum(score, np.sqrt(near2) * (sw / w))
+            score = np.where(cells > 0, score, -1.0)
+            cy, cx = np.unravel_index(int(np.argmax(score)), score.shape)
+            sy, sx = cy * stride, cx * stride
+        else:
+            # A group too thin for the grid: its first pixel on the small copy.
+            sy, sx = np.unravel_index(int(np.argmax(lut[index + 1])), index.shape)
         x, y = min(w - 1, int((sx + 0.5) * w / sw)), min(h - 1, int((sy + 0.5) * h / sh))
         if not mask[y, x]:
             x, y = _nearest_pixel(mask, x, y, 2 * (-(-w // sw)) + 2)
