@@ -16,7 +16,8 @@ from offroad.eval import segmentation as ev
 from offroad.perception import make_segmenter, segment_frame
 from offroad.perception.coarse import add_coarse, coarse_groups
 from offroad.perception.draw import annotate
-from offroad.perception.masks import Regions
+from offroad.perception.masks import Regions, postprocess_partition, scaled_area_threshold
+from offroad.perception.prompts import prompt_grid
 from offroad.vlm.model_free import BestUnionReasoner, OracleReasoner, whole_only
 from offroad.vlm.types import Query
 
@@ -116,6 +117,27 @@ def test_at_most_max_masks_a_frame_and_at_most_coarse_max_coarse_ones() -> None:
     fine = segment_frame(seg, img, FINE).regions
     r = segment_frame(seg, img, PerceptionConfig(max_masks=len(fine) - 1)).regions
     assert len(r) == len(fine) and not r.coarse.any()
+
+
+def test_the_label_image_and_the_segmenters_copy_give_the_same_coarse_level() -> None:
+    seg = make_segmenter("classical")
+    img = scene(2)
+    h, w = img.shape[:2]
+    points = prompt_grid(h, w, FINE.prompts_per_side, FINE.prompt_lo, FINE.prompt_hi)
+    labels, under, small = seg.partition_small(img, points)
+    assert small.shape == (90, 160, 3) and small.dtype == np.uint8
+    fine = postprocess_partition(labels, under, scaled_area_threshold(h, w, FINE.tau_area), 1)
+    slow = add_coarse(fine, img)
+    fast = add_coarse(fine, img, labels=labels, small=small)
+    assert slow.parts == fast.parts and slow.parts is not None
+    assert np.array_equal(slow.masks, fast.masks)
+    assert np.array_equal(slow.anchors, fast.anchors)
+    # A copy of another size is not used; a label image of another size is an error.
+    odd = add_coarse(fine, img, labels=labels, small=small[:, :-1])
+    assert odd.parts == slow.parts
+    with pytest.raises(ValueError) as e:
+        add_coarse(fine, img, labels=labels[:-1])
+    assert names(e.value, "labels")
 
 
 @pytest.mark.parametrize("shape", [(16, 16), (3, 5), (1, 1)])
