@@ -235,3 +235,27 @@ def test_targets_on_the_real_frames() -> None:
             assert r.fine is not None and r.any_union >= r.fine.any_union - 1e-9
             assert r.masks <= 25
     assert rugd.any_union >= 0.925 and orfd.any_union >= 0.887
+
+
+def test_the_loop_asks_with_both_levels_and_segments_the_fine_one_every_tick() -> None:
+    """In the closed loop the reasoner sees both levels, while the ticks that do not ask
+    segment the fine level only."""
+    from offroad.navigation import Navigator
+    from offroad.sim.world import build
+
+    world, scen = build("short", 0)
+    asked: list[Regions] = []
+
+    class Spy:
+        name = "spy"
+
+        def choose(self, query: Query):  # type: ignore[no-untyped-def]
+            asked.append(query.regions)
+            return OracleReasoner().choose(query)
+
+    nav = Navigator(world, scen, make_segmenter("classical"), Spy(), seed=0)
+    for _ in range(60):
+        nav.step()
+    assert asked and all(r.parts is not None and r.coarse.any() for r in asked)
+    assert nav.last_segmentation is not None and nav.last_segmentation.regions.parts is not None
+    assert len(asked) < nav.perception_ticks  # most ticks only track

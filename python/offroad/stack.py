@@ -24,7 +24,7 @@ import math
 import time
 from collections import Counter, deque
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -32,7 +32,7 @@ import numpy as np
 from offroad.config import ControlConfig, GridConfig, NavConfig, PerceptionConfig
 from offroad.control import PathFollower, smooth_trajectory
 from offroad.mapping import GeometryCheck, Inflation, Mapper
-from offroad.perception.pipeline import Segmentation, segment_frame
+from offroad.perception.pipeline import Segmentation, segment_frame, with_coarse
 from offroad.perception.segmenters import Segmenter
 from offroad.perception.tracking import DrivableTracker, Propagator, default_propagator
 from offroad.planner import (
@@ -393,12 +393,17 @@ class NavStack:
         recording = self.record_every > 0 and (self.perception_ticks - 1) % self.record_every == 0
         seg: Segmentation | None = None
 
-        def segmentation() -> Segmentation:
+        def segmentation(coarse: bool = False) -> Segmentation:
+            """The frame's segmentation, made once: the fine masks every tick (the tracker and
+            the map need them), the coarse level added on the ticks that ask the reasoner."""
             nonlocal seg
+            t1 = time.perf_counter()
             if seg is None:
-                t1 = time.perf_counter()
-                seg = segment_frame(self.segmenter, frame.rgb, self.perception, draw=False)
-                self._timed("segment", t1)
+                fine = replace(self.perception, coarse=False)
+                seg = segment_frame(self.segmenter, frame.rgb, fine, draw=False)
+            if coarse:
+                seg = with_coarse(seg, self.perception, frame.points)
+            self._timed("segment", t1)
             return seg
 
         asked = False
@@ -421,7 +426,7 @@ class NavStack:
                 self.reasoner_calls += 1
                 t1 = time.perf_counter()
                 try:
-                    return self._reason(image, frame, segmentation())
+                    return self._reason(image, frame, segmentation(coarse=True))
                 finally:
                     t0 += time.perf_counter() - t1  # counted as "reason" (or "segment")
 

@@ -165,7 +165,10 @@ class RerunRecorder:
         else:
             regions = seg.regions
             numbers = np.zeros(rgb.shape[:2], np.uint16)
-            for mask, number in zip(regions.masks, regions.ids, strict=True):
+            # The fine masks tile the image, as the overlay tints them; a coarse mask (a union
+            # of fine ones) shows as its number only.
+            fine = regions.fine
+            for mask, number in zip(fine.masks, fine.ids, strict=True):
                 numbers[mask] = int(number)  # the later mask wins, as the overlay draws them
             rec.log("camera/masks", rr.SegmentationImage(numbers, opacity=0.45, draw_order=1.0))
             rec.log(

@@ -122,6 +122,24 @@ def segment_frame(
     return result
 
 
+def with_coarse(
+    result: Segmentation, config: PerceptionConfig | None = None, cloud: np.ndarray | None = None
+) -> Segmentation:
+    """`result`, segmented with the coarse level off (a partition's: `result.labels` set), with
+    the coarse level of `config` added (`add_coarse`; `cloud` as `segment_frame` takes it), its
+    time as `seconds["coarse"]`: the closed loop segments every tick for the tracker and the
+    map, and needs the coarse level only on the ticks that ask the reasoner. `result` itself
+    where there is nothing to add (no label image, the coarse level off, or there already)."""
+    cfg = config or PerceptionConfig()
+    if not cfg.coarse or result.labels is None or result.regions.parts is not None:
+        return result
+    t = time.perf_counter()
+    regions = add_coarse(result.regions, result.image, cfg, cloud, labels=result.labels)
+    seconds = dict(result.seconds)
+    seconds["coarse"] = time.perf_counter() - t
+    return Segmentation(regions, result.image, result.prompts, seconds, result.labels)
+
+
 def write_segmentation(out: Path, result: Segmentation) -> list[Path]:
     """Writes `result` into the folder `out`: annotated.png, collage.png and masks.npz (masks
     (K, H, W) bool, ids (K,), anchors (K, 2)), each atomically; the paths written. A file that
