@@ -37,6 +37,7 @@ from offroad.perception import (
     segment_frame,
 )
 from offroad.perception.classical import refine_boundaries, split_and_merge
+from offroad.perception.draw import palette
 from offroad.perception.masks import anchor, iou
 
 needs_data = needs_real_frames
@@ -216,10 +217,18 @@ def test_numbering_order_ids_and_anchors() -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.integers(0, 10_000), st.integers(1, 12), st.integers(8, 40), st.integers(8, 40))
-def test_the_partition_path_equals_the_general_one(seed, segments, h, w) -> None:
+@given(
+    st.integers(0, 10_000),
+    st.integers(1, 12),
+    st.integers(8, 40),
+    st.integers(8, 40),
+    st.sampled_from([1, 1_000_003]),
+)
+def test_the_partition_path_equals_the_general_one(seed, segments, h, w, spread) -> None:
+    """Also with labels numbered sparsely (`spread`: a user's label image), which takes the
+    weighted counts instead of the (label, column) tables."""
     rng = np.random.default_rng(seed)
-    labels = rng.integers(0, segments, (h // 4 + 1, w // 4 + 1))
+    labels = rng.integers(0, segments, (h // 4 + 1, w // 4 + 1)) * spread
     labels = cv2.resize(labels.astype(np.int32), (w, h), interpolation=cv2.INTER_NEAREST)
     under = labels[rng.integers(0, h, 20), rng.integers(0, w, 20)]
     tau = float(rng.integers(0, h * w // 4))
@@ -253,6 +262,12 @@ def test_overlay_numbers_and_collage() -> None:
     for x, y in r.anchors:  # a white digit on a dark outline at each anchor
         patch = out[max(0, y - 12) : y + 12, max(0, x - 12) : x + 12]
         assert (patch == 255).all(axis=2).any() and (patch.astype(int).sum(axis=2) < 150).any()
+    # The tint is (1 - alpha) image + alpha colour to within one level, outside the drawing.
+    tint = palette(2)[0].astype(int)
+    want = 90 * (1 - 0.45) + 0.45 * tint
+    assert np.abs(out[60, 20].astype(int) - want).max() <= 1.5
+    many = postprocess(np.eye(300, dtype=bool)[:, None, :].repeat(2, 1), 0.5, 0, 1)
+    assert annotate(np.full((2, 300, 3), 90, np.uint8), many).shape == (2, 300, 3)  # > 255
     both = collage(image, out)
     assert both.shape == (h, 2 * w + 8, 3)
     np.testing.assert_array_equal(both[:, :w], image)

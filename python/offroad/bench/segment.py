@@ -2,13 +2,15 @@
 the area filter, numbering and drawing (overlay and collage), timed per frame on 640 x 360 and
 1280 x 720 images: a photo the user gives (`--image`), else ORFD's first frame resized where
 `$OFFROAD_DATA/orfd` holds ORFD, else a synthetic scene, which the output says loudly (the
-segmenter's time depends on the picture: how many segments its edges make)."""
+segmenter's time depends on the picture: how many segments its edges make). Each size is timed
+with both levels of masks (the default) and with the fine level alone, the two in turn, so the
+coarse level's cost shows in one run."""
 
 from __future__ import annotations
 
 import statistics
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -16,6 +18,7 @@ import numpy as np
 from rich.table import Table
 
 from offroad.bench.report import verdict
+from offroad.config import PerceptionConfig
 from offroad.eval import datasets
 from offroad.perception import make_segmenter, segment_frame
 
@@ -30,6 +33,7 @@ class Row:
     ms: list[float]
     stages: dict[str, float]  # median ms per stage
     masks: int
+    level: str = "fine+coarse"  # the masks made: both levels (the default), or "fine" alone
 
     @property
     def median(self) -> float:
@@ -67,35 +71,51 @@ def synthetic_scene() -> np.ndarray:
 
 
 def run(repeats: int = 10, photo: Path | None = None) -> list[Row]:
-    """`repeats` timed frames per size (after a warm-up) of `photo`, or `scene()`'s frame."""
+    """`repeats` timed frames per size and level (after a warm-up) of `photo`, or `scene()`'s
+    frame; the two levels are timed in turn, frame by frame, so that both see the same
+    machine."""
     base, source = scene(photo)
     seg = make_segmenter("classical")
+    levels = {"fine+coarse": PerceptionConfig(), "fine": replace(PerceptionConfig(), coarse=False)}
     rows = []
     for size in SIZES:
         image = cv2.resize(base, size, interpolation=cv2.INTER_AREA)
-        segment_frame(seg, image)  # warm-up
-        times, stages = [], []
+        times: dict[str, list[float]] = {k: [] for k in levels}
+        stages: dict[str, list[dict[str, float]]] = {k: [] for k in levels}
+        masks = {}
+        for cfg in levels.values():
+            segment_frame(seg, image, cfg)  # warm-up
         for _ in range(repeats):
-            t = time.perf_counter()
-            r = segment_frame(seg, image)
-            times.append(1e3 * (time.perf_counter() - t))
-            stages.append(r.seconds)
-        per = {k: statistics.median(1e3 * s[k] for s in stages) for k in stages[0]}
-        rows.append(Row(size, source, times, per, len(r.regions)))
+            for level, cfg in levels.items():
+                t = time.perf_counter()
+                r = segment_frame(seg, image, cfg)
+                times[level].append(1e3 * (time.perf_counter() - t))
+                stages[level].append(r.seconds)
+                masks[level] = len(r.regions)
+        for level in levels:
+            done = stages[level]
+            per = {k: statistics.median(1e3 * s.get(k, 0.0) for s in done) for k in done[0]}
+            rows.append(Row(size, source, times[level], per, masks[level], level))
     return rows
 
 
 def table(rows: list[Row]) -> Table:
     t = Table(title=f"classical segmentation, 64 prompts, merging and drawing ({rows[0].source})")
-    for col in ("size", "masks", "median ms", "min ms", "segment", "postprocess", "draw"):
+    for col in ("size", "level", "masks", "median ms", "min ms"):
+        t.add_column(col, justify="right")
+    for col in ("segment", "postprocess", "coarse", "draw"):
         t.add_column(col, justify="right")
     for r in rows:
         t.add_row(
             f"{r.size[0]} x {r.size[1]}",
+            r.level,
             str(r.masks),
             f"{r.median:.1f}",
             f"{min(r.ms):.1f}",
-            *(f"{r.stages[k]:.1f}" for k in ("segment", "postprocess", "draw")),
+            *(
+                f"{r.stages[k]:.1f}" if k in r.stages else "-"
+                for k in ("segment", "postprocess", "coarse", "draw")
+            ),
         )
     return t
 
@@ -111,6 +131,8 @@ def verdicts(rows: list[Row]) -> list[str]:
             "may not be yours. Give a real photo: offroad bench segment --image PHOTO.jpg"
         )
     for r in rows:
+        if r.level != "fine+coarse":
+            continue
         target = TARGET_MS[r.size]
         size = f"{r.size[0]} x {r.size[1]}"
         out.append(verdict(r.median <= target, f"{size} median {r.median:.1f} ms <= {target:g} ms"))

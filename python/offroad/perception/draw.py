@@ -41,10 +41,21 @@ def annotate(image: np.ndarray, regions: Regions, alpha: float = 0.45) -> np.nda
         if not coarse[k]:
             index[m] = k + 1
     colours = palette(len(regions))
-    lut = np.concatenate([np.zeros((1, 3), np.uint8), colours])
+    # The blend (1 - alpha) * image + alpha * colour in 8 bits: the image's share by a lookup
+    # table, each colour's share precomputed, added with OpenCV; untinted pixels copied back.
     a = round(alpha * 256)
-    tinted = (image.astype(np.uint16) * (256 - a) + lut[index].astype(np.uint16) * a) >> 8
-    out = np.where(index[..., None] > 0, tinted.astype(np.uint8), image)
+    keep = ((np.arange(256) * (256 - a)) >> 8).astype(np.uint8)
+    shares = np.concatenate([np.zeros((1, 3), np.uint16), (colours.astype(np.uint16) * a) >> 8])
+    shares = shares.astype(np.uint8)  # per index: its colour's share (0: no mask)
+    if len(shares) <= 256:  # one byte per pixel's index: OpenCV's table lookup, per channel
+        table = np.zeros((256, 1, 3), np.uint8)
+        table[: len(shares), 0] = shares
+        which = index.astype(np.uint8)
+        tint = cv2.LUT(cv2.merge([which, which, which]), table)
+    else:
+        tint = shares[index]
+    out = cv2.add(cv2.LUT(image, keep), tint)
+    cv2.copyTo(image, (index == 0).view(np.uint8), out)
     h, w = image.shape[:2]
     thick = max(1, round(min(h, w) / 360))
     for m, c, big in zip(regions.masks, colours, coarse, strict=True):

@@ -17,15 +17,17 @@ import numpy as np
 from offroad.config import PerceptionConfig
 
 REFERENCE_AREA = 1280 * 720  # pixels of the frame the paper's area threshold is given for
+_MAX_KEYS = 1 << 24  # the largest (label, column) table postprocess_partition counts into
 
 
 @functools.lru_cache(maxsize=4)
-def _pixel_coordinates(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
-    """Every pixel's x and y, row-major (cached: the same frame size comes again and again)."""
-    xs = np.tile(np.arange(w, dtype=np.float64), h)
-    ys = np.repeat(np.arange(h, dtype=np.float64), w)
-    xs.flags.writeable = ys.flags.writeable = False
-    return xs, ys
+def _pixel_indices(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every pixel's column and row as integers, row-major (cached: the same frame size comes
+    again and again)."""
+    cols = np.tile(np.arange(w, dtype=np.int64), h)
+    rows = np.repeat(np.arange(h, dtype=np.int64), w)
+    cols.flags.writeable = rows.flags.writeable = False
+    return cols, rows
 
 
 def scaled_area_threshold(
@@ -220,9 +222,24 @@ def postprocess_partition(
     if flat.min() < 0:
         raise ValueError("labels: expected non-negative segment labels")
     n = int(flat.max()) + 1
-    area = np.bincount(flat, minlength=n)
-    xs, ys = _pixel_coordinates(h, w)
-    sx, sy = np.bincount(flat, xs, n), np.bincount(flat, ys, n)
+    # Each segment's pixel count per column and per row (unweighted counts of (label, column)
+    # and (label, row) keys), hence its area and the sums of its pixels' x and y, exactly.
+    # Labels numbered sparsely (a user's label image) would make those tables too big: then
+    # the sums come from weighted counts instead.
+    cols, rows = _pixel_indices(h, w)
+    area: np.ndarray
+    sx: np.ndarray
+    sy: np.ndarray
+    if n * max(h, w) <= _MAX_KEYS:
+        per_col = np.bincount(flat * w + cols, minlength=n * w).reshape(n, w)
+        per_row = np.bincount(flat * h + rows, minlength=n * h).reshape(n, h)
+        area = per_col.sum(1)
+        sx = (per_col @ np.arange(w, dtype=np.int64)).astype(np.float64)
+        sy = (per_row @ np.arange(h, dtype=np.int64)).astype(np.float64)
+    else:
+        area = np.bincount(flat, minlength=n)
+        sx = np.bincount(flat, cols.astype(np.float64), n)
+        sy = np.bincount(flat, rows.astype(np.float64), n)
     segs = [
         int(s)
         for s in dict.fromkeys(np.asarray(under, np.int64).tolist())
