@@ -22,6 +22,7 @@ LAYERS = [
     {"example", "parallel", "viewer"},
     {"eval", "label", "ros", "demo"},
     {"bench"},
+    {"paper"},
     {"cli"},
     {"__init__", "__main__"},
 ]

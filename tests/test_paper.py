@@ -11,8 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 import made_data
+from offroad import paper
 from offroad.cli import app
-from offroad.eval import paper
 from offroad.eval.prompts import COLUMNS
 
 

@@ -396,8 +396,8 @@ def test_bench_builds_random_weights_from_the_size_and_rejects_bad_arguments():
 def test_the_paper_report_times_sam2_per_frame(image_model):
     """Table 1 of `offroad paper` with SAM2: the generator, per-point and batched prompting,
     one figure per frame, named with the model, the weights and the device."""
+    from offroad import paper
     from offroad.bench import sam2_segment as bench
-    from offroad.eval import paper
 
     setup = bench.Setup("tiny", TINY, "random", "cpu", (W, H), 1, "")
     data: dict = {}

@@ -397,12 +397,16 @@ def test_cli_segment_with_a_reasoner(tmp_path: Path) -> None:
 
 def test_prompt_set_is_checked_where_it_is_given(tmp_path: Path) -> None:
     from offroad.config import NavConfig
+    from offroad.navigation import Navigator
+    from offroad.sim.world import build
 
     assert NavConfig().prompt_set == "paper"
-    with pytest.raises(ValueError, match="^prompt_set"):
-        NavConfig(prompt_set="mine")
-    with pytest.raises(ValueError, match="^terrain"):
-        NavConfig(terrain=("",))
+    world, scen = build("short", 0)
+    for bad, named in (({"prompt_set": "mine"}, "^prompt_set"), ({"terrain": ("",)}, "^terrain")):
+        with pytest.raises(ValueError, match=named):
+            Navigator(
+                world, scen, make_segmenter("classical"), OracleReasoner(), config=NavConfig(**bad)
+            )
     image = np.zeros((90, 120, 3), np.uint8)
     image[40:] = (150, 120, 90)
     photo = tmp_path / "a.png"

@@ -145,6 +145,7 @@ class NavConfig:
     geometry: bool = True  # the geometric check (steps, walls, ditches) on top of the labels
     prompt: str = "specific-mnp-collage"  # the VLM prompt (offroad.vlm.prompts)
     prompt_set: str = "paper"  # its wording: the paper's, or "offroad" (this project's)
+    # (the prompt, its set, task and terrain are checked by NavStack, which builds the text)
     task: str = "open trail"  # what the prompt asks for
     terrain: tuple[str, ...] | None = None  # what a Specific prompt names (None: the task's)
 
@@ -212,9 +213,6 @@ class NavConfig:
             raise ValueError(
                 f"fault_slowdown: expected a fraction in [0, 1], got {self.fault_slowdown!r}"
             )
-        from offroad.vlm.prompts import build_prompt, prompt_spec
-
-        build_prompt(prompt_spec(self.prompt), [1], None, self.task, self.terrain, self.prompt_set)
 
 
 @dataclass(frozen=True)

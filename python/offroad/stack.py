@@ -50,6 +50,7 @@ from offroad.planner import (
 from offroad.vehicle import BicycleParams, VehicleState, footprint_at, footprint_points
 from offroad.vlm.ask import ask
 from offroad.vlm.parse import FAILURE_NONE
+from offroad.vlm.prompts import build_prompt, prompt_spec
 from offroad.vlm.reasoners import Reasoner
 
 
@@ -157,6 +158,8 @@ class NavStack:
     ):
         self.segmenter, self.reasoner = segmenter, reasoner
         self.config = cfg = config or NavConfig()
+        # The prompt is built on every ask: a bad one is refused here, naming its setting.
+        build_prompt(prompt_spec(cfg.prompt), [1], None, cfg.task, cfg.terrain, cfg.prompt_set)
         self.vehicle = vehicle or VehicleParams()
         self.perception = perception or PerceptionConfig()
         self.control = control or ControlConfig()

@@ -1,5 +1,5 @@
 """`offroad paper`: the paper's six tables, with its figures and ours side by side, in one
-report (`offroad.eval.paper`)."""
+report (`offroad.paper`)."""
 
 from __future__ import annotations
 
@@ -56,7 +56,7 @@ def paper(
     paper's baselines; writes OUT/report.md (the paper's figures beside ours, the command, the
     machine and the date) and OUT/report.json."""
     from offroad.eval import datasets
-    from offroad.eval.paper import PaperSettings, run_paper
+    from offroad.paper import PaperSettings, run_paper
 
     base = root if root is not None else datasets.data_dir()
     settings = PaperSettings(
