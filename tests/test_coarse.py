@@ -215,8 +215,14 @@ def test_reasoners_with_a_coarse_level() -> None:
     img = np.zeros((10, 30, 3), np.uint8)
     mnp = Query(img, img, regions, "x", labels=truth)
     a = OracleReasoner().choose(mnp)
-    assert np.array_equal(a.mask, truth) and set(a.ids) == {1, 2, 4}
+    assert np.array_equal(a.mask, truth) and set(a.ids) == {1, 2}  # MNP: the fine masks
+    assert OracleReasoner().choose(replace(mnp, single=True)).ids == [4]  # SNP: the most room
     assert BestUnionReasoner().choose(replace(mnp, single=True)).ids == [4]
+    # A fallible oracle answers MNP with and without the coarse level alike, draw for draw.
+    fine = replace(mnp, regions=regions.fine)
+    with_coarse, without = OracleReasoner(0.3, seed=5), OracleReasoner(0.3, seed=5)
+    for _ in range(20):
+        assert with_coarse.choose(mnp).ids == without.choose(fine).ids
     # A coarse mask some part of which is not named is left out of a multi-number answer.
     assert whole_only(regions, [1, 4]) == [1]
     assert whole_only(regions, [1, 2, 4]) == [1, 2, 4]

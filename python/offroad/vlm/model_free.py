@@ -30,8 +30,10 @@ class OracleReasoner:
     `majority` of it is. `error` > 0 stands in for a fallible VLM: each chosen mask is dropped,
     and each other mask added, with that probability (seeded by `seed`; the same queries in the
     same order give the same answers). SNP keeps the drivable mask with the most drivable pixels
-    (the one that gives the planner the most room, as a person asked for one mask would); MNP
-    names a coarse mask only with all its parts (`whole_only`)."""
+    (the one that gives the planner the most room, as a person asked for one mask would),
+    choosing among both levels of masks; MNP chooses among the fine masks (a coarse one would
+    add nothing to their union), so the coarse level leaves its answers, and the random
+    draws behind them, as they were without it."""
 
     def __init__(self, error: float = 0.0, seed: int = 0, majority: float = 0.5):
         for arg, v in (("error", error), ("majority", majority)):
@@ -45,7 +47,7 @@ class OracleReasoner:
         started = time.perf_counter()
         if query.labels is None:
             raise ValueError("query: the oracle needs the ground-truth labels (query.labels)")
-        r = query.regions
+        r = query.regions if query.single else query.regions.fine
         inside = [int((m & query.labels).sum()) for m in r.masks]
         share = [
             (inside[k] / max(1, int(m.sum())), int(i))
@@ -58,8 +60,6 @@ class OracleReasoner:
         if query.single:
             room = dict(zip((int(i) for i in r.ids), inside, strict=True))
             chosen.sort(key=lambda i: -room[i])
-        else:
-            chosen = whole_only(r, chosen)
         raw = ", ".join(str(i) for i in chosen)
         return _answer(query, chosen, self.name, started, raw)
 
