@@ -54,7 +54,7 @@ def test_a_rendered_frame_is_segmented_as_scikit_image_does() -> None:
     world, scen = build("short", 0)
     frame = Camera(CameraParams()).render(world, scen.start, 0)
     seg = ClassicalSegmenter()
-    lab = seg._lab(frame.rgb, seg.work_width)
+    lab = seg._lab(seg._small(frame.rgb, seg.work_width))
     import scipy.ndimage as ndi
 
     smooth = ndi.gaussian_filter(lab, sigma=[seg.sigma, seg.sigma, 0])
