@@ -265,3 +265,4 @@ def test_the_loop_asks_with_both_levels_and_segments_the_fine_one_every_tick() -
     assert asked and all(r.parts is not None and r.coarse.any() for r in asked)
     assert nav.last_segmentation is not None and nav.last_segmentation.regions.parts is not None
     assert len(asked) < nav.perception_ticks  # most ticks only track
+    assert len(nav.stage_seconds["segment"]) == nav.perception_ticks  # one figure a tick

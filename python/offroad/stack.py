@@ -302,9 +302,14 @@ class NavStack:
     def goal_distance(self) -> float:
         return math.hypot(self.state.x - self.goal[0], self.state.y - self.goal[1])
 
-    def _timed(self, stage: str, t0: float) -> None:
+    def _timed(self, stage: str, t0: float, extend: bool = False) -> None:
+        """Counts the seconds since `t0` to `stage`: a new entry, or with `extend` added to the
+        stage's last one (more of the same tick's work)."""
         seconds = time.perf_counter() - t0
-        self.stage_seconds[stage].append(seconds)
+        if extend and self.stage_seconds[stage]:
+            self.stage_seconds[stage][-1] += seconds
+        else:
+            self.stage_seconds[stage].append(seconds)
         if self._tick is not None:
             self._tick[stage] = self._tick.get(stage, 0.0) + seconds
 
@@ -401,12 +406,17 @@ class NavStack:
             the map need them), the coarse level added on the ticks that ask the reasoner."""
             nonlocal seg
             t1 = time.perf_counter()
+            made = seg is None
             if seg is None:
                 fine = replace(self.perception, coarse=False)
                 seg = segment_frame(self.segmenter, frame.rgb, fine, draw=False)
-            if coarse:
+            if coarse and seg.regions.parts is None:
                 seg = with_coarse(seg, self.perception, frame.points)
-            self._timed("segment", t1)
+                if not made:  # the tick's segmentation, timed once: its coarse level added
+                    self._timed("segment", t1, extend=True)
+                    return seg
+            if made:
+                self._timed("segment", t1)
             return seg
 
         asked = False
