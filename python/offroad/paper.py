@@ -378,7 +378,7 @@ def prompt_study(
             [f"ours: {m}"]
             + [f"{5 * cells[p].total / max(1, cells[p].images):.1f}" for p in ev.COLUMNS]
         )
-    n = len(report.rows) and max(c.images for c in report.cells[s.frame_models[0]].values())
+    n = max(c.images for c in report.cells[s.frame_models[0]].values())  # the study's frames
     model_free = (
         ""
         if s.reasoners
@@ -578,9 +578,7 @@ def run_paper(
         f"- Date: {datetime.date.today().isoformat()}; offroad commit {_commit()}; "
         f"{minutes:.1f} min",
         f"- Simulated set: {len(list((sim / 'images').glob('*.png')))} frames of a drive "
-        "(trail-north, seed {s.seed}) in sim-set/; the study's frames in study-set/.".replace(
-            "{s.seed}", str(s.seed)
-        ),
+        f"(trail-north, seed {s.seed}) in sim-set/; the study's frames in study-set/.",
         "",
     ]
     text = "\n".join(header + [t.markdown() + "\n" for t in tables])
