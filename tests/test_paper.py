@@ -126,6 +126,11 @@ def test_dataset_rows_say_what_to_pass(tmp_path: Path) -> None:
         (["--root", "/nonexistent/folder"], "root:"),
         (["--reasoner", "bogus"], "spec:"),
         (["--sam2", "/nonexistent.pt"], "sam2:"),
+        pytest.param(
+            ["--sam2", "random"],
+            "pip install 'offroad[sam2]'",
+            marks=pytest.mark.skipif(paper.sam2_installed(), reason="SAM2 is installed here"),
+        ),
     ],
 )
 def test_bad_arguments_are_named(tmp_path: Path, args: list[str], named: str) -> None:

@@ -115,6 +115,11 @@ class PaperSettings:
             )
         if self.sam2 is not None and self.sam2 != "random" and not Path(self.sam2).is_file():
             raise ValueError(f"sam2: expected a checkpoint file or 'random', got {self.sam2!r}")
+        if self.sam2 is not None and not sam2_installed():
+            raise ImportError(
+                "sam2: SAM2 was asked for, but torch and sam2 are not installed here: "
+                "pip install 'offroad[sam2]' (without --sam2, Table 1's SAM2 rows say so)"
+            )
 
     @property
     def runs_used(self) -> int:
@@ -260,9 +265,7 @@ def _sam2_rows(
 ) -> list[list[str]]:
     """SAM2's rows of Table 1 where torch and sam2 are installed (on the GPU when torch sees
     one), else one row saying how to install them."""
-    import importlib.util
-
-    if importlib.util.find_spec("torch") is None or importlib.util.find_spec("sam2") is None:
+    if not sam2_installed():
         return [["ours: SAM2", *["not run: pip install 'offroad[sam2]'"] * len(images)]]
     import torch
 
@@ -272,6 +275,13 @@ def _sam2_rows(
     model, setup = sb.build_model(s.sam2 or "random", device=device)
     size = sb.CPU_SIZE if device == "cpu" else sb.GPU_SIZE
     return sam2_rows(model, setup, images, size, data)
+
+
+def sam2_installed() -> bool:
+    """Whether torch and sam2 (the `offroad[sam2]` extra) can be imported here."""
+    import importlib.util
+
+    return all(importlib.util.find_spec(m) is not None for m in ("torch", "sam2"))
 
 
 def sam2_rows(
