@@ -18,7 +18,7 @@ from offroad.perception.coarse import add_coarse, coarse_groups
 from offroad.perception.draw import annotate
 from offroad.perception.masks import Regions, postprocess_partition, scaled_area_threshold
 from offroad.perception.prompts import prompt_grid
-from offroad.vlm.model_free import BestUnionReasoner, OracleReasoner, whole_only
+from offroad.vlm.model_free import BestUnionReasoner, HeuristicReasoner, OracleReasoner
 from offroad.vlm.types import Query
 
 FINE = PerceptionConfig(coarse=False)
@@ -223,9 +223,15 @@ def test_reasoners_with_a_coarse_level() -> None:
     with_coarse, without = OracleReasoner(0.3, seed=5), OracleReasoner(0.3, seed=5)
     for _ in range(20):
         assert with_coarse.choose(mnp).ids == without.choose(fine).ids
-    # A coarse mask some part of which is not named is left out of a multi-number answer.
-    assert whole_only(regions, [1, 4]) == [1]
-    assert whole_only(regions, [1, 2, 4]) == [1, 2, 4]
+    # The heuristic's multi-number answer is its answer on the fine masks alone: a coarse mask
+    # never widens it (nor does one with only some of its parts named), and never appears.
+    img = np.zeros((10, 30, 3), np.uint8)
+    img[:, :20] = (150, 120, 90)  # earth under the two drivable strips, sky-blue beside them
+    img[:, 20:] = (140, 180, 235)
+    heuristic = HeuristicReasoner(threshold=0.45)  # strips 1 and 2, and the coarse 4, above
+    both, alone = (heuristic.choose(Query(img, img, r, "x")) for r in (regions, regions.fine))
+    assert both.ids == alone.ids == [1, 2]
+    np.testing.assert_array_equal(both.mask, alone.mask)
 
 
 @needs_real_frames

@@ -308,10 +308,10 @@ def test_classical_segments_follow_the_scene() -> None:
     masks = seg.segment(image, points)
     assert masks.shape == (3, h, w) and masks.dtype == np.bool_
     for m, name in zip(masks, ("trail", "sky", "grass"), strict=True):
-        assert ev.iou(m, truth[name]) > 0.85, name
+        assert iou(m, truth[name]) > 0.85, name
     r = segment_frame(seg, image).regions
     assert 3 <= len(r) <= 25
-    assert max(ev.iou(m, truth["trail"]) for m in r.masks) > 0.85
+    assert max(iou(m, truth["trail"]) for m in r.masks) > 0.85
 
 
 @pytest.mark.parametrize(
@@ -629,7 +629,7 @@ def test_the_tracker_follows_a_moving_scene_and_asks_once(method: str) -> None:
         step = tracker.update(frame, ask)
         trail = np.roll(truth["trail"], shift, axis=1)
         # as good as asking afresh, within the segmentation's own wobble
-        assert ev.iou(step.mask, trail) > max(0.7, 0.85 * ev.iou(ask(frame), trail)), shift
+        assert iou(step.mask, trail) > max(0.7, 0.85 * iou(ask(frame), trail)), shift
     assert tracker.frames == 5 and tracker.reasoner_calls == 1
 
 
@@ -732,7 +732,7 @@ def test_the_orfd_sequence_is_tracked_with_at_most_two_reasoner_calls() -> None:
     frames = datasets.orfd_sequence(REAL / "orfd_sequence")
     for frame in frames:
         step = tracker.update(frame, ask)
-        assert ev.iou(step.mask, ask(frame)) > 0.9
+        assert iou(step.mask, ask(frame)) > 0.9
     assert tracker.frames == 6 and tracker.reasoner_calls <= 2
 
 

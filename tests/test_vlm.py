@@ -14,8 +14,8 @@ from typer.testing import CliRunner
 from helpers import REAL, SHARED_DATA, needs_real_frames
 from offroad.cli import app
 from offroad.eval import datasets
-from offroad.eval import segmentation as ev
 from offroad.perception import make_segmenter, postprocess, segment_frame
+from offroad.perception.masks import iou
 from offroad.vlm import (
     PROMPTS,
     Answer,
@@ -355,7 +355,7 @@ def test_the_heuristic_baseline_on_real_frames() -> None:
         for f in datasets.open_dataset(name, REAL / name).frames():
             a = ask(heuristic, f.image, segment_frame(seg, f.image))
             assert a.mask.shape == f.drivable.shape and a.model == "heuristic"
-            ious.append(ev.iou(a.mask, f.drivable))
+            ious.append(iou(a.mask, f.drivable))
         means[name] = float(np.mean(ious))
     assert means["rugd"] > 0.75 and means["orfd"] > 0.45
 

@@ -1,14 +1,16 @@
-"""Files shared by labelling, evaluation and export: atomic writers (a file holds either its
-old content or all of the new, never a part), the PNG encoders of masks and images, and the
-check every image file passes before it is decoded."""
+"""Files shared by labelling, evaluation and export: settings as safe file names, atomic
+writers (a file holds either its old content or all of the new, never a part), the PNG
+encoders of masks and images, and the check every image file passes before it is decoded."""
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import os
+import re
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -19,6 +21,16 @@ import numpy as np
 
 _UMASK = os.umask(0o022)  # read once (os.umask can only read by setting), put back at once
 os.umask(_UMASK)
+
+
+def safe_name(setting: str) -> str:
+    """`setting` (a spec such as 'openai:gpt-4o@http://host:8000/v1' or 'sam2:/w/tiny.pt') as
+    one file name: characters other than letters, digits, '.', '-', '+' and '_' become '_'; a
+    name longer than 80 characters keeps its start and a hash of the whole."""
+    name = re.sub(r"[^A-Za-z0-9.+_-]", "_", setting).strip(".") or "_"
+    if len(name) > 80:
+        name = f"{name[:60]}-{hashlib.sha256(setting.encode()).hexdigest()[:12]}"
+    return name
 
 
 def check_folder(path: Path, arg: str, error: type[ValueError] = ValueError) -> None:

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 
 from offroad.eval.records import markdown_table
-from offroad.files import write_atomic
+from offroad.files import safe_name, write_atomic, write_json
 
 # --- the paper's figures (its hardware: RTX 4070 / RTX 3090, i9-9900K) ------------------------
 
@@ -190,12 +190,13 @@ def make_sim_set(out: Path, s: PaperSettings) -> tuple[Path, Path, list[int]]:
 
 
 def _timed(fn: Callable[[], object], repeats: int) -> float:
-    best = []
+    """The median seconds of `repeats` calls of `fn`."""
+    seconds = []
     for _ in range(repeats):
         t = time.perf_counter()
         fn()
-        best.append(time.perf_counter() - t)
-    return statistics.median(best)
+        seconds.append(time.perf_counter() - t)
+    return statistics.median(seconds)
 
 
 def realtime(images: Sequence[np.ndarray], picks: Sequence[int], s: PaperSettings) -> Table:
@@ -350,9 +351,10 @@ def reachability(out: Path, s: PaperSettings, progress: Progress) -> Table:
     note = (
         f"{_n(s.runs_used, 'run')} a route and reasoner (seeds {_seeds(s.runs_used)}: world "
         "details and sensor noise); time: the mean simulated seconds to the goal of the runs that "
-        "reached it. The paper's S2 is a start farther back than S1; our ditch scenario starts "
-        "before the simulated ditches the paper's VLM did not see. Every run and each failure's "
-        "report: reach/."
+        "reached it. Our S1 is on trail A at y = 8 m (A: trail A's far north, B: trail B's "
+        "end); our S2 to C is the ditch scenario, from trail A at y = 50 m to a goal on A "
+        "behind the simulated ditch (the paper's S2 is farther back than S1, ours is not: what "
+        "it shares is the ditch on the way). Every run and each failure's report: reach/."
     )
     return Table("Table 2. Reachability", note, header, rows, {"table": rows_})
 
@@ -421,7 +423,7 @@ def best_configurations(
             "generic", str(sim_set.resolve()), None, "classical", m, prompt, "open trail"
         )
         progress(f"table 4: {m} at {prompt} on the simulated set")
-        report = seg.evaluate(settings, out / "best" / _safe(m), workers=1)
+        report = seg.evaluate(settings, out / "best" / safe_name(m), workers=1)
         sm = report.summary
         data[m] = {"prompt": prompt, **asdict(sm)}
         rows.append([f"ours: {m}", prompt, f"{sm.mean_iou:.3f}", f"{sm.reason_ms / 1e3:.4f}"])
@@ -441,12 +443,6 @@ def _n(n: int, what: str) -> str:
 
 def _seeds(n: int) -> str:
     return "0" if n == 1 else f"0 to {n - 1}"
-
-
-def _safe(name: str) -> str:
-    import re
-
-    return re.sub(r"[^A-Za-z0-9.+_-]", "_", name)
 
 
 # --- 5 and 6. real datasets ---------------------------------------------------------------------
@@ -476,7 +472,7 @@ def real_datasets(out: Path, s: PaperSettings, progress: Progress) -> tuple[Tabl
                 best_of,
             )
             progress(f"table 5: {m} on {d}")
-            report = seg.evaluate(settings, out / "datasets" / d / _safe(m), workers=1)
+            report = seg.evaluate(settings, out / "datasets" / d / safe_name(m), workers=1)
             ious[m][d] = report.summary.dataset_iou
 
     def cell(v: float | None, d: str) -> str:
@@ -524,17 +520,22 @@ def real_datasets(out: Path, s: PaperSettings, progress: Progress) -> tuple[Tabl
 
 
 def _commit() -> str:
+    """The short commit of the checkout this module runs from; "unknown" for an installed
+    package (whose folder may lie inside some other repository, whose commit is not ours)."""
+    here = Path(__file__).resolve().parent
     try:
-        here = Path(__file__).resolve().parent
         out = subprocess.run(
-            ["git", "-C", str(here), "rev-parse", "--short", "HEAD"],
+            ["git", "-C", str(here), "rev-parse", "--show-toplevel", "--short", "HEAD"],
             capture_output=True,
             text=True,
             timeout=5,
         )
-        return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"
+    lines = out.stdout.split()
+    if out.returncode or len(lines) != 2 or Path(lines[0]).resolve() / "python" / "offroad" != here:
+        return "unknown"
+    return lines[1]
 
 
 def check_out(out: Path) -> None:
@@ -592,20 +593,15 @@ def run_paper(
         "",
     ]
     text = "\n".join(header + [t.markdown() + "\n" for t in tables])
-    write_atomic(
+    write_json(
         out / "report.json",
-        json.dumps(
-            {
-                "settings": asdict(s),
-                "command": command,
-                "machine": machine,
-                "minutes": minutes,
-                "tables": [asdict(t) for t in tables],
-            },
-            indent=2,
-            default=str,
-        )
-        + "\n",
+        {
+            "settings": asdict(s),
+            "command": command,
+            "machine": machine,
+            "minutes": minutes,
+            "tables": [asdict(t) for t in tables],
+        },
     )
     write_atomic(out / "report.md", text)
     return out / "report.md"

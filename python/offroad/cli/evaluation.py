@@ -84,20 +84,9 @@ def run_folder(kind: str, dataset: str, *settings: str) -> Path:
     """The default output folder of a run: `out/KIND/DATASET/SETTING/...`, one folder level per
     setting (segmenter, reasoner, prompt), each made safe as a file name, so that trying another
     reasoner or prompt starts its own run instead of refusing the first one's folder."""
-    return Path("out", kind, dataset, *(_safe(s) for s in settings))
+    from offroad.files import safe_name
 
-
-def _safe(setting: str) -> str:
-    """`setting` (a spec such as 'openai:gpt-4o@http://host:8000/v1' or 'sam2:/w/tiny.pt') as
-    one file name: characters other than letters, digits, '.', '-', '+' and '_' become '_'; a
-    name longer than 80 characters keeps its start and a hash of the whole."""
-    import hashlib
-    import re
-
-    name = re.sub(r"[^A-Za-z0-9.+_-]", "_", setting).strip(".") or "_"
-    if len(name) > 80:
-        name = f"{name[:60]}-{hashlib.sha256(setting.encode()).hexdigest()[:12]}"
-    return name
+    return Path("out", kind, dataset, *(safe_name(s) for s in settings))
 
 
 def drivable_classes(drivable: str | None) -> list[str] | None:

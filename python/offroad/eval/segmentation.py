@@ -23,7 +23,7 @@ import numpy as np
 
 from offroad.config import PerceptionConfig
 from offroad.eval.datasets import LABELLED, Frame, open_dataset
-from offroad.perception.masks import Regions, iou  # noqa: F401 (callers use ev.iou)
+from offroad.perception.masks import Regions
 from offroad.perception.pipeline import segment_frame
 from offroad.perception.segmenters import Segmenter
 from offroad.vlm.model_free import Atoms, Overlaps, best_single, best_union
@@ -41,7 +41,7 @@ class Bounds:
     fine: Bounds | None = None
 
 
-def _bounds(masks: np.ndarray, drivable: np.ndarray, disjoint: list[int] | None) -> Bounds:
+def _bounds(masks: np.ndarray, drivable: np.ndarray) -> Bounds:
     k = len(masks)
     if k == 0:
         return Bounds(0.0, 0.0, 0.0, 0)
@@ -56,7 +56,7 @@ def _bounds(masks: np.ndarray, drivable: np.ndarray, disjoint: list[int] | None)
                 best3 = max(best3, o.ratio(o.inside[c].sum(), o.area[c].sum()))
             else:
                 best3 = max(best3, atoms.iou(c))
-    _, any_union = best_union(masks, drivable, disjoint)
+    _, any_union = best_union(masks, drivable)
     return Bounds(single, best3, max(any_union, best3), k)
 
 
@@ -67,11 +67,11 @@ def bounds(regions: Regions, drivable: np.ndarray) -> Bounds:
     any-size bound is then the better of a greedy union of all masks and the exact optimum of
     the fine ones (which do not overlap)."""
     if regions.parts is None:
-        return _bounds(regions.masks, drivable, None)
-    fine = np.flatnonzero(~regions.coarse).tolist()
-    level = _bounds(regions.masks[fine], drivable, None)
-    full = _bounds(regions.masks, drivable, fine)
-    return Bounds(full.single, full.best3, full.any_union, full.masks, level)
+        return _bounds(regions.masks, drivable)
+    level = _bounds(regions.fine.masks, drivable)
+    full = _bounds(regions.masks, drivable)
+    any_union = max(full.any_union, level.any_union)  # the fine level's is exact
+    return Bounds(full.single, full.best3, any_union, full.masks, level)
 
 
 def evaluate(

@@ -104,37 +104,39 @@ def segment_frame(
         times["segment"] = time.perf_counter() - t
         t = time.perf_counter()
         regions = postprocess_partition(labels, under, tau_area, cfg.first_id)
-        if cfg.coarse:
-            times["postprocess"] = time.perf_counter() - t
-            t = time.perf_counter()
-            regions = add_coarse(regions, image, cfg, cloud, labels=labels, small=small)
-            times["coarse"] = time.perf_counter() - t
-            t = time.perf_counter()
     else:
         masks = segmenter.segment(image, points)
         times["segment"] = time.perf_counter() - t
         t = time.perf_counter()
         regions = postprocess(masks, cfg.tau_iou, tau_area, cfg.first_id)
-    times["postprocess"] = times.get("postprocess", 0.0) + time.perf_counter() - t
+    times["postprocess"] = time.perf_counter() - t
     result = Segmentation(regions, image, points, times, labels)
+    if cfg.coarse:
+        result = with_coarse(result, cfg, cloud, small)
     if draw:
         result.collage  # noqa: B018 (drawn now, and timed)
     return result
 
 
 def with_coarse(
-    result: Segmentation, config: PerceptionConfig | None = None, cloud: np.ndarray | None = None
+    result: Segmentation,
+    config: PerceptionConfig | None = None,
+    cloud: np.ndarray | None = None,
+    small: np.ndarray | None = None,
 ) -> Segmentation:
     """`result`, segmented with the coarse level off (a partition's: `result.labels` set), with
     the coarse level of `config` added (`add_coarse`; `cloud` as `segment_frame` takes it), its
-    time as `seconds["coarse"]`: the closed loop segments every tick for the tracker and the
-    map, and needs the coarse level only on the ticks that ask the reasoner. `result` itself
+    time as `seconds["coarse"]` (`small`: the segmenter's own small copy, where it made one):
+    `segment_frame` adds it so, and the closed loop, which segments every tick for the tracker
+    and the map, adds it only on the ticks that ask the reasoner. `result` itself
     where there is nothing to add (no label image, the coarse level off, or there already)."""
     cfg = config or PerceptionConfig()
     if not cfg.coarse or result.labels is None or result.regions.parts is not None:
         return result
     t = time.perf_counter()
-    regions = add_coarse(result.regions, result.image, cfg, cloud, labels=result.labels)
+    regions = add_coarse(
+        result.regions, result.image, cfg, cloud, labels=result.labels, small=small
+    )
     seconds = dict(result.seconds)
     seconds["coarse"] = time.perf_counter() - t
     return Segmentation(regions, result.image, result.prompts, seconds, result.labels)

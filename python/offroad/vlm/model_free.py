@@ -5,12 +5,11 @@ truth) and `HeuristicReasoner` (a baseline from cues a person would use)."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
-from offroad.perception.masks import Regions
 from offroad.vlm.parse import judge
 from offroad.vlm.types import Answer, Query
 
@@ -62,17 +61,6 @@ class OracleReasoner:
             chosen.sort(key=lambda i: -room[i])
         raw = ", ".join(str(i) for i in chosen)
         return _answer(query, chosen, self.name, started, raw)
-
-
-def whole_only(regions: Regions, chosen: list[int]) -> list[int]:
-    """`chosen` without the coarse masks some part of which is not chosen: a multi-number
-    answer then names a coarse mask only where naming it adds nothing its chosen parts do not
-    cover, so the coarse level never widens the answer beyond what the fine masks say."""
-    if regions.parts is None:
-        return chosen
-    named = set(chosen)
-    parts = {int(i): p for i, p in zip(regions.ids, regions.parts, strict=True)}
-    return [i for i in chosen if len(parts[i]) < 2 or named.issuperset(parts[i])]
 
 
 @dataclass(frozen=True)
@@ -220,8 +208,8 @@ class BestUnionReasoner:
 
 class HeuristicReasoner:
     """A model-free baseline, named as one: scores each mask by cues a person would use and
-    takes those scoring above `threshold` (SNP: the best; MNP: a coarse mask only with all its
-    parts, `whole_only`).
+    takes those scoring above `threshold` (SNP: the best, among both levels of masks; MNP:
+    among the fine masks, as the oracle does, since a coarse one adds nothing to their union).
 
     - Position: drivable ground touches the lower part of the image and lies below the
       horizon band (the mask's mean row in the lower 60 %; masks touching the bottom edge score
@@ -284,11 +272,9 @@ class HeuristicReasoner:
 
     def choose(self, query: Query) -> Answer:
         started = time.perf_counter()
-        scores = self.scores(query)
+        scores = self.scores(query if query.single else replace(query, regions=query.regions.fine))
         ranked = sorted(scores, key=lambda i: -scores[i])
         chosen = [i for i in ranked if scores[i] > self.threshold]
-        if not query.single:
-            chosen = whole_only(query.regions, chosen)
         if query.single and not chosen and ranked:
             chosen = ranked[:1]
         raw = ", ".join(f"{i}:{scores[i]:.2f}" for i in ranked)
